@@ -1,0 +1,21 @@
+"""Environments of embodied-rl.
+
+Importing this package registers every environment (idempotently):
+
+* ``embodied_envs/DeckSwarm-v0`` in PettingZoo's parallel registry
+  (``pettingzoo.make("parallel", "embodied_envs/DeckSwarm-v0", num_agents=8)``, see
+  :mod:`embodied_envs.registration`);
+* ``embodied_envs/RJ45Insertion-v0`` and ``embodied_envs/SFPInsertion-v0`` in Gymnasium's
+  registry (``gym.make("embodied_envs/RJ45Insertion-v0")``).
+
+Gymnasium 1.x has no plugin entry point, so ``gym.register_envs(embodied_envs)`` is the
+documented idiom that keeps the import from looking unused.
+"""
+
+from embodied_envs.registration import DECK_ENV_ID, INSERTION_ENV_IDS, register_all
+
+__version__ = "0.1.0"
+
+register_all()
+
+__all__ = ["DECK_ENV_ID", "INSERTION_ENV_IDS", "register_all", "__version__"]

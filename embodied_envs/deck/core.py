@@ -1,0 +1,698 @@
+"""The batched deck simulator: state arrays for B decks and the compiled step.
+
+All decks of a batch live in ``(B, ...)`` NumPy arrays. One step is one call into a numba kernel
+that runs the decks in parallel (``prange``) and, inside a deck, the agents in compiled loops, so
+no Python code runs per deck or per agent. The rules it implements are the ones written in
+``docs/deck_swarm.md``; the order of one step is:
+
+1. sway: each driving agent may slip one cell downhill instead (``disturbances``);
+2. moves: off-deck / obstacle moves are blocked (obstacle collision), then swap conflicts, then
+   vertex conflicts (iterated until no agent enters an occupied or contested cell) are blocked
+   (agent collisions); following into a cell that is being vacated is allowed;
+3. load / unload on the agent's cell (overload, efficient load, execution errors, deliveries);
+4. requests: open requests whose window closes now time out, empty aircraft may issue new ones;
+5. congestion term, rewards = events @ weights + congestion;
+6. time advances, dynamic obstacles age, clear and appear.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import njit, prange
+
+from embodied_envs.deck.config import DeckConfig, DeckConfigError
+from embodied_envs.deck.disturbances import roll_angle, update_obstacles
+from embodied_envs.deck.layout import FLOOR, SPAWN, SUPPLY, Layout, load_layout
+from embodied_envs.deck.observations import (
+    NUM_CHANNELS,
+    NUM_PROPRIO,
+    observe_batch_parallel,
+    observe_batch_serial,
+    state_batch_parallel,
+    state_batch_serial,
+    state_size,
+)
+from embodied_envs.deck.rewards import (
+    EV_COLL_AGENT,
+    EV_COLL_OBST,
+    EV_DELIVER,
+    EV_EFFICIENT,
+    EV_ERROR,
+    EV_OVERLOAD,
+    EV_STEP,
+    EV_TIMEOUT,
+    NUM_EVENTS,
+    congestion_term,
+    event_weights,
+    predict_paths,
+)
+from embodied_envs.deck.rng import deck_seeds, next_int, next_uniform
+
+# ---------------------------------------------------------------------------- actions
+ACTION_NAMES = ("wait", "up", "down", "left", "right", "load", "unload", "signal")
+WAIT, UP, DOWN, LEFT, RIGHT, LOAD, UNLOAD, SIGNAL = range(len(ACTION_NAMES))
+NUM_ACTIONS = len(ACTION_NAMES)
+
+# ---------------------------------------------------------------------------- episode statistics
+STAT_NAMES = (
+    "requests_issued",
+    "requests_delivered",
+    "requests_timed_out",
+    "collisions_agent",
+    "collisions_obstacle",
+    "unloads",
+    "ammo_drawn",
+    "ammo_delivered",
+    "slips",
+    "handling_failures",
+    "overloads",
+    "execution_errors",
+    "efficient_loads",
+)
+(
+    ST_ISSUED,
+    ST_SUCCESS,
+    ST_TIMEOUT,
+    ST_COLL_AGENT,
+    ST_COLL_OBST,
+    ST_UNLOADS,
+    ST_DRAWN,
+    ST_DELIVERED,
+    ST_SLIPS,
+    ST_HANDLING_FAIL,
+    ST_OVERLOAD,
+    ST_ERROR,
+    ST_EFFICIENT,
+) = range(len(STAT_NAMES))
+NUM_STATS = len(STAT_NAMES)
+
+# ---------------------------------------------------------------------------- kernel parameters
+(
+    IP_CAPACITY,
+    IP_QUANTUM,
+    IP_MAX_CYCLES,
+    IP_AMT_LO,
+    IP_AMT_HI,
+    IP_WIN_LO,
+    IP_WIN_HI,
+    IP_LEAD_LO,
+    IP_LEAD_HI,
+    IP_BETA_L,
+    IP_BETA_H,
+    IP_CONGESTION,
+    IP_OBSTACLES,
+    IP_DUR_LO,
+    IP_DUR_HI,
+    IP_INITIAL_REQUESTS,
+) = range(16)
+(
+    FP_REQUEST_RATE,
+    FP_EFFICIENT,
+    FP_AMPLITUDE,
+    FP_OMEGA,
+    FP_DT,
+    FP_SLIP_GAIN,
+    FP_FAIL_GAIN,
+    FP_OBSTACLE_RATE,
+    FP_DELTA,
+    FP_DELTA_V,
+    FP_DELTA_E,
+    FP_NORM,
+) = range(12)
+
+
+def kernel_params(cfg: DeckConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Pack a config into the integer and float parameter vectors the kernels read."""
+    ip = np.array(
+        [
+            cfg.capacity,
+            cfg.load_quantum,
+            cfg.max_cycles,
+            *cfg.request_amount,
+            *cfg.request_window,
+            *cfg.request_lead,
+            cfg.congestion_beta_l,
+            cfg.congestion_beta_h,
+            int(cfg.congestion),
+            int(cfg.disturbance == "obstacles"),
+            *cfg.obstacle_duration,
+            int(cfg.initial_requests),
+        ],
+        dtype=np.int64,
+    )
+    fp = np.array(
+        [
+            cfg.request_rate,
+            cfg.efficient_fraction,
+            cfg.sway_amplitude_rad,
+            2.0 * np.pi * cfg.sway_frequency_hz,
+            cfg.step_seconds,
+            cfg.slip_gain,
+            cfg.handling_fail_gain,
+            cfg.obstacle_rate,
+            cfg.congestion_delta,
+            cfg.congestion_delta_v,
+            cfg.congestion_delta_e,
+            cfg.norm,
+        ],
+        dtype=np.float64,
+    )
+    return ip, fp
+
+
+# ============================================================================ kernels
+@njit(cache=True)
+def _issue_request(b, k, t_now, req_active, req_amount, req_rem, req_open, req_due, rng, ip, stats):
+    """Maybe issue a new request at aircraft ``k`` (its slot is empty) after step ``t_now``."""
+    amount = next_int(rng, b, ip[IP_AMT_LO], ip[IP_AMT_HI])
+    lead = next_int(rng, b, ip[IP_LEAD_LO], ip[IP_LEAD_HI])
+    window = next_int(rng, b, ip[IP_WIN_LO], ip[IP_WIN_HI])
+    t_open = t_now + 1 + lead
+    t_due = t_open + window - 1
+    if t_due > ip[IP_MAX_CYCLES] - 1:
+        return  # it could not close inside the episode: never issued, so none is censored
+    req_active[b, k] = 1
+    req_amount[b, k] = amount
+    req_rem[b, k] = amount
+    req_open[b, k] = t_open
+    req_due[b, k] = t_due
+    stats[b, ST_ISSUED] += 1
+
+
+@njit(cache=True)
+def reset_deck(
+    b, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount, req_rem,
+    req_open, req_due, t, rng, spawn, occ, scratch, ip, stats, cum_reward, events, cong, rewards,
+):  # fmt: skip
+    """Start a new episode on deck ``b`` (agents on distinct random spawn cells, no load)."""
+    n = pos.shape[1]
+    n_spawn = spawn.shape[0]
+    for s in range(n_spawn):
+        scratch[b, s] = s
+    for i in range(n):  # partial Fisher-Yates: N distinct spawn cells
+        j = next_int(rng, b, i, n_spawn - 1)
+        tmp = scratch[b, i]
+        scratch[b, i] = scratch[b, j]
+        scratch[b, j] = tmp
+        pos[b, i, 0] = spawn[scratch[b, i], 0]
+        pos[b, i, 1] = spawn[scratch[b, i], 1]
+        prev[b, i, 0] = pos[b, i, 0]
+        prev[b, i, 1] = pos[b, i, 1]
+        load[b, i] = 0
+        last_move[b, i] = 0
+        signal[b, i] = 0
+        for k in range(hist.shape[1]):
+            hist[b, k, i, 0] = pos[b, i, 0]
+            hist[b, k, i, 1] = pos[b, i, 1]
+        cum_reward[b, i] = 0.0
+        cong[b, i] = 0.0
+        rewards[b, i] = 0.0
+        for e in range(NUM_EVENTS):
+            events[b, i, e] = 0
+    dyn[b, :, :] = 0
+    obst[b, :, :] = 0
+    occ[b, :, :] = -1
+    stats[b, :] = 0
+    t[b] = 0
+    for k in range(req_active.shape[1]):
+        req_active[b, k] = 0
+        req_rem[b, k] = 0
+        if ip[IP_INITIAL_REQUESTS]:
+            _issue_request(b, k, -1, req_active, req_amount, req_rem, req_open, req_due, rng, ip, stats)
+
+
+@njit(cache=True)
+def step_deck(
+    b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
+    req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
+    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward,
+):  # fmt: skip
+    """Advance deck ``b`` by one step under ``actions[b]`` (see the module docstring)."""
+    n = pos.shape[1]
+    h, w = static.shape
+    now = t[b]
+    cap = ip[IP_CAPACITY]
+    theta = roll_angle(now, fp[FP_AMPLITUDE], fp[FP_OMEGA], fp[FP_DT])
+    abs_theta = abs(theta)
+    p_slip = min(1.0, fp[FP_SLIP_GAIN] * abs_theta)
+    p_fail = min(1.0, fp[FP_FAIL_GAIN] * abs_theta)
+    downhill = 1 if theta > 0 else -1
+
+    # ---- 0. bookkeeping: events, history of positions
+    for i in range(n):
+        for e in range(NUM_EVENTS):
+            events[b, i, e] = 0
+        events[b, i, EV_STEP] = 1
+        signal[b, i] = 1 if actions[b, i] == 7 else 0
+        prev[b, i, 0] = pos[b, i, 0]
+        prev[b, i, 1] = pos[b, i, 1]
+        occ[b, pos[b, i, 0], pos[b, i, 1]] = i
+    for k in range(hist.shape[1] - 1, 0, -1):
+        for i in range(n):
+            hist[b, k, i, 0] = hist[b, k - 1, i, 0]
+            hist[b, k, i, 1] = hist[b, k - 1, i, 1]
+    for i in range(n):
+        hist[b, 0, i, 0] = pos[b, i, 0]
+        hist[b, 0, i, 1] = pos[b, i, 1]
+
+    # ---- 1-2. intended moves, slips, obstacle collisions
+    for i in range(n):
+        a = actions[b, i]
+        dr = 0
+        dc = 0
+        if a == 1:
+            dr = -1
+        elif a == 2:
+            dr = 1
+        elif a == 3:
+            dc = -1
+        elif a == 4:
+            dc = 1
+        if (dr != 0 or dc != 0) and p_slip > 0.0:
+            if next_uniform(rng, b) < p_slip:
+                dr = downhill
+                dc = 0
+                stats[b, ST_SLIPS] += 1
+        r = pos[b, i, 0] + dr
+        c = pos[b, i, 1] + dc
+        if dr != 0 or dc != 0:
+            if r < 0 or r >= h or c < 0 or c >= w or static[r, c] or dyn[b, r, c]:
+                events[b, i, EV_COLL_OBST] = 1
+                r = pos[b, i, 0]
+                c = pos[b, i, 1]
+        tgt[b, i, 0] = r
+        tgt[b, i, 1] = c
+
+    # swap conflicts: i and j trade cells
+    for i in range(n):
+        if tgt[b, i, 0] == pos[b, i, 0] and tgt[b, i, 1] == pos[b, i, 1]:
+            continue
+        j = occ[b, tgt[b, i, 0], tgt[b, i, 1]]
+        if j >= 0 and j != i and tgt[b, j, 0] == pos[b, i, 0] and tgt[b, j, 1] == pos[b, i, 1]:
+            events[b, i, EV_COLL_AGENT] = 1
+            events[b, j, EV_COLL_AGENT] = 1
+            tgt[b, i, 0] = pos[b, i, 0]
+            tgt[b, i, 1] = pos[b, i, 1]
+            tgt[b, j, 0] = pos[b, j, 0]
+            tgt[b, j, 1] = pos[b, j, 1]
+
+    # vertex conflicts: nobody may enter a cell that another agent ends up in
+    changed = True
+    while changed:
+        changed = False
+        for i in range(n):
+            cnt[b, tgt[b, i, 0], tgt[b, i, 1]] += 1
+        for i in range(n):
+            moving = tgt[b, i, 0] != pos[b, i, 0] or tgt[b, i, 1] != pos[b, i, 1]
+            if moving and cnt[b, tgt[b, i, 0], tgt[b, i, 1]] > 1:
+                events[b, i, EV_COLL_AGENT] = 1
+                tgt[b, i, 0] = pos[b, i, 0]
+                tgt[b, i, 1] = pos[b, i, 1]
+                changed = True
+        for i in range(n):
+            cnt[b, tgt[b, i, 0], tgt[b, i, 1]] = 0
+            cnt[b, pos[b, i, 0], pos[b, i, 1]] = 0
+
+    # apply the moves
+    for i in range(n):
+        occ[b, pos[b, i, 0], pos[b, i, 1]] = -1
+    for i in range(n):
+        dr = tgt[b, i, 0] - pos[b, i, 0]
+        dc = tgt[b, i, 1] - pos[b, i, 1]
+        if dr == -1:
+            last_move[b, i] = 1
+        elif dr == 1:
+            last_move[b, i] = 2
+        elif dc == -1:
+            last_move[b, i] = 3
+        elif dc == 1:
+            last_move[b, i] = 4
+        else:
+            last_move[b, i] = 0
+        pos[b, i, 0] = tgt[b, i, 0]
+        pos[b, i, 1] = tgt[b, i, 1]
+        occ[b, pos[b, i, 0], pos[b, i, 1]] = i
+        if events[b, i, EV_COLL_OBST]:
+            events[b, i, EV_COLL_AGENT] = 0  # one collision per agent and step
+            stats[b, ST_COLL_OBST] += 1
+        elif events[b, i, EV_COLL_AGENT]:
+            stats[b, ST_COLL_AGENT] += 1
+
+    # ---- 3. load / unload
+    eff_level = fp[FP_EFFICIENT] * cap
+    for i in range(n):
+        a = actions[b, i]
+        if a != 5 and a != 6:
+            continue
+        r = pos[b, i, 0]
+        c = pos[b, i, 1]
+        if a == 5:
+            if not is_supply[r, c]:
+                events[b, i, EV_ERROR] = 1
+                stats[b, ST_ERROR] += 1
+                continue
+            if p_fail > 0.0 and next_uniform(rng, b) < p_fail:
+                stats[b, ST_HANDLING_FAIL] += 1
+                continue
+            before = load[b, i]
+            after = before + ip[IP_QUANTUM]
+            if after > cap:
+                after = cap
+                events[b, i, EV_OVERLOAD] = 1
+                stats[b, ST_OVERLOAD] += 1
+            load[b, i] = after
+            stats[b, ST_DRAWN] += after - before
+            if before <= eff_level < after:
+                events[b, i, EV_EFFICIENT] = 1
+                stats[b, ST_EFFICIENT] += 1
+        else:
+            k = target_id[r, c]
+            if (
+                k < 0
+                or load[b, i] == 0
+                or req_active[b, k] == 0
+                or now < req_open[b, k]
+                or now > req_due[b, k]
+            ):
+                events[b, i, EV_ERROR] = 1
+                stats[b, ST_ERROR] += 1
+                continue
+            if p_fail > 0.0 and next_uniform(rng, b) < p_fail:
+                stats[b, ST_HANDLING_FAIL] += 1
+                continue
+            d = min(load[b, i], req_rem[b, k])
+            load[b, i] -= d
+            req_rem[b, k] -= d
+            stats[b, ST_DELIVERED] += d
+            stats[b, ST_UNLOADS] += 1
+            if req_rem[b, k] == 0:
+                events[b, i, EV_DELIVER] = 1
+                stats[b, ST_SUCCESS] += 1
+                req_active[b, k] = 0
+
+    # ---- 4. requests: timeouts (shared by the whole team), then arrivals
+    n_timeouts = 0
+    for k in range(req_active.shape[1]):
+        if req_active[b, k] and req_due[b, k] == now:
+            req_active[b, k] = 0
+            n_timeouts += 1
+    if n_timeouts > 0:
+        stats[b, ST_TIMEOUT] += n_timeouts
+        for i in range(n):
+            events[b, i, EV_TIMEOUT] = n_timeouts
+    for k in range(req_active.shape[1]):
+        if req_active[b, k] == 0 and next_uniform(rng, b) < fp[FP_REQUEST_RATE]:
+            _issue_request(b, k, now, req_active, req_amount, req_rem, req_open, req_due, rng, ip, stats)
+
+    # ---- 5. congestion and rewards
+    if ip[IP_CONGESTION]:
+        predict_paths(b, pos, last_move, static, ip[IP_BETA_H], pred[b])
+        congestion_term(
+            b, pos, prev, hist, ip[IP_BETA_L], pred[b], ip[IP_BETA_H],
+            fp[FP_DELTA], fp[FP_DELTA_V], fp[FP_DELTA_E], fp[FP_NORM], cong,
+        )  # fmt: skip
+    for i in range(n):
+        rew = 0.0
+        for e in range(NUM_EVENTS):
+            rew += weights[e] * events[b, i, e]
+        if ip[IP_CONGESTION]:
+            rew += cong[b, i]
+        else:
+            cong[b, i] = 0.0
+        rewards[b, i] = rew
+        cum_reward[b, i] += rew
+
+    # ---- 6. time, obstacles
+    t[b] = now + 1
+    if ip[IP_OBSTACLES]:
+        update_obstacles(
+            b, rng, dyn, obst, walkable_floor, occ, fp[FP_OBSTACLE_RATE], ip[IP_DUR_LO], ip[IP_DUR_HI]
+        )
+    for i in range(n):
+        occ[b, pos[b, i, 0], pos[b, i, 1]] = -1
+
+
+@njit(cache=True, parallel=True)
+def _step_batch_parallel(
+    active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
+    req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
+    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward,
+):  # fmt: skip
+    for b in prange(pos.shape[0]):
+        if active[b]:
+            step_deck(
+                b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
+                req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
+                target_id, occ, cnt, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
+                cum_reward,
+            )  # fmt: skip
+
+
+@njit(cache=True)
+def _step_batch_serial(
+    active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
+    req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
+    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward,
+):  # fmt: skip
+    for b in range(pos.shape[0]):
+        if active[b]:
+            step_deck(
+                b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
+                req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
+                target_id, occ, cnt, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
+                cum_reward,
+            )  # fmt: skip
+
+
+@njit(cache=True)
+def _reset_batch(
+    which, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount, req_rem,
+    req_open, req_due, t, rng, spawn, occ, scratch, ip, stats, cum_reward, events, cong, rewards,
+):  # fmt: skip
+    for b in range(pos.shape[0]):
+        if which[b]:
+            reset_deck(
+                b, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
+                req_rem, req_open, req_due, t, rng, spawn, occ, scratch, ip, stats, cum_reward,
+                events, cong, rewards,
+            )  # fmt: skip
+
+
+# ============================================================================ Python façade
+#: Below this many decks the serial kernel is faster than starting threads.
+PARALLEL_MIN_DECKS = 16
+
+
+class DeckCore:
+    """The state of ``num_envs`` decks and the compiled transition; the views build on it.
+
+    Args:
+        num_envs: number of decks B stepped together.
+        **kwargs: deck settings (see :class:`~embodied_envs.deck.config.DeckConfig`).
+
+    After :meth:`reset` / :meth:`step`, :attr:`rewards` ``(B, N)``, :attr:`events` ``(B, N, E)``,
+    :attr:`congestion` ``(B, N)`` and :attr:`stats` ``(B, STATS)`` describe the last step and the
+    running episode; :meth:`observe` writes observations.
+    """
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise DeckConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.cfg = DeckConfig.from_kwargs(**kwargs)
+        self.layout: Layout = load_layout(self.cfg.layout)
+        self.num_envs = num_envs
+        self._init_static()
+        self._alloc()
+        self._seeded = False
+
+    # ------------------------------------------------------------------ setup
+    def _init_static(self) -> None:
+        lay, cfg = self.layout, self.cfg
+        h, w = lay.shape
+        self.static = lay.static_obstacle.astype(np.uint8)
+        self.walkable_floor = np.isin(lay.kind, (FLOOR, SPAWN)).astype(np.uint8)
+        self.is_supply = (lay.kind == SUPPLY).astype(np.uint8)
+        self.target_id = np.full((h, w), -1, dtype=np.int32)
+        for k, (r, c) in enumerate(lay.target_cells):
+            self.target_id[r, c] = k
+        spawn = lay.spawn_cells if len(lay.spawn_cells) >= cfg.num_agents else lay.free_floor_cells
+        if len(spawn) < cfg.num_agents:
+            raise DeckConfigError(
+                f"num_agents={cfg.num_agents} does not fit layout {lay.name!r}: it has only "
+                f"{len(spawn)} free floor cells to start on"
+            )
+        self.spawn = np.ascontiguousarray(spawn, dtype=np.int32)
+        self.num_aircraft = len(lay.target_cells)
+        self.ip, self.fp = kernel_params(cfg)
+        self.weights = event_weights(cfg)
+
+    def _alloc(self) -> None:
+        b, n, a, cfg = self.num_envs, self.cfg.num_agents, self.num_aircraft, self.cfg
+        h, w = self.layout.shape
+        self.pos = np.zeros((b, n, 2), np.int32)
+        self.prev = np.zeros((b, n, 2), np.int32)
+        self.load = np.zeros((b, n), np.int32)
+        self.last_move = np.zeros((b, n), np.int8)
+        self.signal = np.zeros((b, n), np.uint8)
+        self.hist = np.zeros((b, max(1, cfg.congestion_beta_l), n, 2), np.int32)
+        self.dyn = np.zeros((b, h, w), np.uint8)
+        self.obst = np.zeros((b, cfg.max_dynamic_obstacles, 3), np.int32)
+        self.req_active = np.zeros((b, a), np.uint8)
+        self.req_amount = np.zeros((b, a), np.int32)
+        self.req_rem = np.zeros((b, a), np.int32)
+        self.req_open = np.zeros((b, a), np.int32)
+        self.req_due = np.zeros((b, a), np.int32)
+        self.t = np.zeros(b, np.int32)
+        self.rng = np.zeros(b, np.uint64)
+        self.occ = np.full((b, h, w), -1, np.int32)
+        self.cnt = np.zeros((b, h, w), np.int32)
+        self.tgt = np.zeros((b, n, 2), np.int32)
+        self.pred = np.zeros((b, max(1, cfg.congestion_beta_h), n, 2), np.int32)
+        self.scratch = np.zeros((b, len(self.spawn)), np.int32)
+        self.events = np.zeros((b, n, NUM_EVENTS), np.int32)
+        self.congestion = np.zeros((b, n), np.float64)
+        self.rewards = np.zeros((b, n), np.float64)
+        self.cum_reward = np.zeros((b, n), np.float64)
+        self.stats = np.zeros((b, NUM_STATS), np.int64)
+        self._all = np.ones(b, np.bool_)
+        self._none = np.zeros(b, np.bool_)
+        # observation buffers, rewritten in place by observe()
+        side = 2 * cfg.view_radius + 1
+        self.view = np.zeros((b, n, cfg.frame_stack, NUM_CHANNELS, side, side), np.float32)
+        self.proprio = np.zeros((b, n, NUM_PROPRIO), np.float32)
+        self._mask = np.zeros((b, n, 8), np.uint8)
+        self.grid_pred = np.zeros((b, h, w), np.float32)
+        self.grid_past = np.zeros((b, h, w), np.float32)
+        self.state_dim = state_size(h, w, n, a)
+        self._state = np.zeros((b, self.state_dim), np.float32)
+        self.supply_cells = np.ascontiguousarray(self.layout.supply_cells, dtype=np.int32)
+        self.target_cells = np.ascontiguousarray(self.layout.target_cells, dtype=np.int32)
+
+    # ------------------------------------------------------------------ API
+    @property
+    def num_agents(self) -> int:
+        """N, the number of robots on each deck."""
+        return self.cfg.num_agents
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed every deck's random stream (deck ``b`` gets stream ``(seed, b)``)."""
+        self.rng[:] = deck_seeds(seed, self.num_envs)
+        self._seeded = True
+
+    def reset(self, seed: int | None = None, which: np.ndarray | None = None) -> None:
+        """Start new episodes on all decks, or on the decks where ``which`` is True.
+
+        With ``seed`` the streams are reseeded first; without it each deck continues its own
+        stream, so automatic partial resets stay reproducible.
+        """
+        if seed is not None or not self._seeded:
+            self.seed(seed)
+        mask = self._all if which is None else np.asarray(which, dtype=np.bool_).reshape(-1)
+        _reset_batch(
+            mask, self.pos, self.prev, self.load, self.last_move, self.signal, self.hist,
+            self.dyn, self.obst, self.req_active, self.req_amount, self.req_rem, self.req_open,
+            self.req_due, self.t, self.rng, self.spawn, self.occ, self.scratch, self.ip,
+            self.stats, self.cum_reward, self.events, self.congestion, self.rewards,
+        )  # fmt: skip
+        self.observe(which=mask, fresh=mask)
+
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> None:
+        """Advance every deck (or the ``active`` ones) by one step.
+
+        Args:
+            actions: integer array of shape ``(B, N)`` with values in ``[0, 8)``.
+        Raises:
+            ValueError: for a wrong shape, dtype or an action outside ``[0, 8)``.
+        """
+        acts = self.check_actions(actions)
+        mask = self._all if active is None else np.asarray(active, dtype=np.bool_).reshape(-1)
+        kernel = _step_batch_parallel if self.num_envs >= PARALLEL_MIN_DECKS else _step_batch_serial
+        kernel(
+            mask, acts, self.pos, self.prev, self.load, self.last_move, self.signal, self.hist,
+            self.dyn, self.obst, self.req_active, self.req_amount, self.req_rem, self.req_open,
+            self.req_due, self.t, self.rng, self.static, self.walkable_floor, self.is_supply,
+            self.target_id, self.occ, self.cnt, self.tgt, self.pred, self.ip, self.fp,
+            self.weights, self.events, self.congestion, self.rewards, self.stats,
+            self.cum_reward,
+        )  # fmt: skip
+        self.observe(which=mask)
+
+    def observe(self, which: np.ndarray | None = None, fresh: np.ndarray | None = None) -> None:
+        """Rewrite :attr:`view`, :attr:`proprio` and :attr:`action_mask` for the ``which`` decks.
+
+        ``fresh`` decks (just reset) get their whole frame stack filled with the first frame.
+        """
+        cfg = self.cfg
+        kernel = observe_batch_parallel if self.num_envs >= PARALLEL_MIN_DECKS else observe_batch_serial
+        kernel(
+            self._all if which is None else which, self._none if fresh is None else fresh,
+            self.pos, self.load, self.last_move, self.signal, self.hist, self.dyn,
+            self.req_active, self.req_rem, self.req_open, self.req_due, self.t, self.static,
+            self.is_supply, self.target_id, self.supply_cells, self.target_cells, self.occ,
+            self.grid_pred, self.grid_past, self.pred, cfg.capacity, cfg.congestion_beta_l,
+            cfg.congestion_beta_h, self.fp[FP_AMPLITUDE], self.fp[FP_OMEGA], self.fp[FP_DT],
+            cfg.view_radius, self.view, self.proprio, self._mask,
+        )  # fmt: skip
+
+    @property
+    def action_mask(self) -> np.ndarray:
+        """``(B, N, 8)`` bool: actions that are valid now (a view of the internal buffer)."""
+        return self._mask.view(np.bool_)
+
+    def state(self) -> np.ndarray:
+        """``(B, state_dim)`` float32 global state for a centralised critic (a fresh array)."""
+        cfg = self.cfg
+        kernel = state_batch_parallel if self.num_envs >= PARALLEL_MIN_DECKS else state_batch_serial
+        kernel(
+            self.pos, self.load, self.last_move, self.signal, self.dyn, self.req_active,
+            self.req_rem, self.req_open, self.req_due, self.t, self.static, self.is_supply,
+            self.target_cells, cfg.capacity, max(1, cfg.request_lead[1] + 1),
+            max(1, cfg.request_lead[1] + cfg.request_window[1]), cfg.max_cycles,
+            self.fp[FP_AMPLITUDE], self.fp[FP_OMEGA], self.fp[FP_DT], self._state,
+        )  # fmt: skip
+        return self._state.copy()
+
+    def check_actions(self, actions: Any) -> np.ndarray:
+        """Validate and convert ``actions`` to a contiguous ``(B, N)`` int64 array."""
+        acts = np.asarray(actions)
+        expected = (self.num_envs, self.num_agents)
+        if acts.shape != expected:
+            if acts.size == self.num_envs * self.num_agents and acts.ndim <= 3:
+                acts = acts.reshape(expected)
+            else:
+                raise ValueError(
+                    f"actions must have shape (num_envs, num_agents) = {expected}, got {acts.shape}"
+                )
+        if not np.issubdtype(acts.dtype, np.integer):
+            if np.issubdtype(acts.dtype, np.floating) and np.all(np.mod(acts, 1) == 0):
+                acts = acts.astype(np.int64)
+            else:
+                raise ValueError(f"actions must be integers in [0, {NUM_ACTIONS}), got {acts.dtype}")
+        if acts.size and (acts.min() < 0 or acts.max() >= NUM_ACTIONS):
+            bad = acts[(acts < 0) | (acts >= NUM_ACTIONS)].ravel()[0]
+            raise ValueError(
+                f"action {int(bad)} is out of range; allowed: 0..{NUM_ACTIONS - 1} = "
+                + ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES))
+            )
+        return np.ascontiguousarray(acts, dtype=np.int64)
+
+    @property
+    def truncated(self) -> np.ndarray:
+        """``(B,)`` bool: the decks whose episode reached ``max_cycles``."""
+        return self.t >= self.cfg.max_cycles
+
+    def episode_metrics(self) -> dict[str, np.ndarray]:
+        """Running episode metrics per deck: success rate, rewards, collisions, deliveries, ..."""
+        st = self.stats
+        issued = st[:, ST_ISSUED]
+        resolved = st[:, ST_SUCCESS] + st[:, ST_TIMEOUT]
+        out = {name: st[:, k].copy() for k, name in enumerate(STAT_NAMES)}
+        out["success_rate"] = np.where(issued > 0, st[:, ST_SUCCESS] / np.maximum(issued, 1), np.nan)
+        out["requests_open"] = issued - resolved
+        out["collisions"] = st[:, ST_COLL_AGENT] + st[:, ST_COLL_OBST]
+        out["cumulative_reward_mean"] = self.cum_reward.mean(axis=1)
+        out["cumulative_reward"] = self.cum_reward.copy()
+        out["ammo_carried"] = self.load.sum(axis=1)
+        return out

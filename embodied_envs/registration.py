@@ -1,0 +1,49 @@
+"""Idempotent registration of every embodied-rl environment.
+
+PettingZoo and Gymnasium both keep a global registry; registering twice makes them warn, so each
+id is only added when it is missing. Entry points are strings, so registering imports nothing
+heavy (robosuite and MuJoCo are only imported when an insertion env is made).
+"""
+
+from __future__ import annotations
+
+DECK_ENV_ID = "embodied_envs/DeckSwarm-v0"
+INSERTION_ENV_IDS = {
+    "embodied_envs/RJ45Insertion-v0": "rj45",
+    "embodied_envs/SFPInsertion-v0": "sfp",
+}
+
+
+def register_deck() -> None:
+    """Register ``embodied_envs/DeckSwarm-v0`` in PettingZoo's parallel registry."""
+    import pettingzoo
+
+    if DECK_ENV_ID not in pettingzoo.parallel_registry:
+        pettingzoo.register(
+            "parallel",
+            DECK_ENV_ID,
+            entry_point="embodied_envs.deck.parallel_env:DeckSwarmParallelEnv",
+        )
+
+
+def register_insertion() -> None:
+    """Register the two connector-insertion tasks in Gymnasium's registry."""
+    import gymnasium as gym
+
+    for env_id, task in INSERTION_ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point="embodied_envs.insertion.gym_env:InsertionGymEnv",
+                kwargs={"task": task},
+                # The env truncates itself at its own ``horizon``; Gymnasium's TimeLimit is not
+                # added so the two limits can never disagree.
+                max_episode_steps=None,
+                disable_env_checker=False,
+            )
+
+
+def register_all() -> None:
+    """Register every environment of the package (safe to call more than once)."""
+    register_deck()
+    register_insertion()
