@@ -1,0 +1,65 @@
+"""The paper's case-by-case insertion reward, with every constant a parameter.
+
+With ``l_x`` the remaining insertion distance of the part tip to the seat along the insertion
+axis (millimetres; ``l_x = d`` at the mouth, ``0`` when seated), ``d`` the insertion depth and
+``F`` the magnitude of the bias-compensated wrist force (N):
+
+* ``l_x >= d`` (not yet in the receptacle):            ``lambda1 * (c_a - l_x)``
+* ``l_x <  d`` and ``F > force_threshold`` (jamming):    ``lambda2 * (c_b - l_x)``
+* ``l_x <  d`` and ``F <= force_threshold`` (the case the paper leaves open, defined here as
+  compliant progress, rewarded more than forceful progress): ``lambda3 * (c_b - l_x)``
+* success: ``success_bonus`` (and the episode terminates).
+
+``c_a`` and ``c_b`` default to ``d`` (in mm) so the reward is continuous at the mouth: negative
+and rising while approaching, positive and rising while inserting.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward constants (see the module docstring). ``None`` for ``c_a``/``c_b`` means ``d``."""
+
+    lambda1: float = 0.01
+    lambda2: float = 0.005
+    lambda3: float = 0.02
+    c_a: float | None = None
+    c_b: float | None = None
+    force_threshold: float = 10.0
+    success_bonus: float = 200.0
+
+    @classmethod
+    def from_kwargs(cls, values: dict | None) -> RewardConfig:
+        """Build from a dict, rejecting unknown keys with the list of allowed ones."""
+        values = dict(values or {})
+        allowed = {f.name for f in fields(cls)}
+        bad = sorted(set(values) - allowed)
+        if bad:
+            raise ValueError(f"reward_config: unknown key(s) {bad}; allowed keys: {sorted(allowed)}")
+        for k, v in values.items():
+            if v is not None and not isinstance(v, (int, float)):
+                raise ValueError(f"reward_config[{k!r}] must be a number, got {v!r}")
+        if values.get("force_threshold", 1.0) is not None and values.get("force_threshold", 1.0) <= 0:
+            raise ValueError("reward_config['force_threshold'] must be > 0")
+        return cls(**values)
+
+    def as_dict(self) -> dict:
+        """Plain dict of the constants."""
+        return asdict(self)
+
+
+def insertion_reward(cfg: RewardConfig, l_x_mm: float, depth_mm: float, force: float,
+                     success: bool) -> tuple[float, str]:
+    """Reward and the name of the case that produced it (``approach``/``jam``/``insert``/``success``)."""
+    if success:
+        return float(cfg.success_bonus), "success"
+    c_a = depth_mm if cfg.c_a is None else cfg.c_a
+    c_b = depth_mm if cfg.c_b is None else cfg.c_b
+    if l_x_mm >= depth_mm:
+        return float(cfg.lambda1 * (c_a - l_x_mm)), "approach"
+    if force > cfg.force_threshold:
+        return float(cfg.lambda2 * (c_b - l_x_mm)), "jam"
+    return float(cfg.lambda3 * (c_b - l_x_mm)), "insert"
