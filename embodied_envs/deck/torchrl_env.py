@@ -157,9 +157,7 @@ class DeckSwarmTorchEnv(EnvBase):
         self.observation_spec = Composite(
             {
                 GROUP: group,
-                "state": Unbounded(
-                    shape=(b, self.core.state_dim), dtype=torch.float32, device=dev
-                ),
+                "state": Unbounded(shape=(b, self.core.state_dim), dtype=torch.float32, device=dev),
                 "episode": episode,
             },
             shape=(b,),
@@ -207,8 +205,6 @@ class DeckSwarmTorchEnv(EnvBase):
             shape=(b,),
             device=dev,
         )
-        # keep a direct handle on the action leaf so that its mask can follow the env
-        self._action_leaf = self.full_action_spec[GROUP, "action"]
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
@@ -307,13 +303,15 @@ class DeckSwarmTorchEnv(EnvBase):
             },
             batch_size=(b,),
         )
-        self._action_leaf.update_mask(mask)
+        # the action spec's mask follows the env, so rand_action() samples valid actions
+        self.full_action_spec[GROUP, "action"].update_mask(mask)
         return out.to(dev) if dev is not None and dev != torch.device("cpu") else out
 
     def _episode_tensors(self) -> dict[str, torch.Tensor]:
         m = self.core.episode_metrics()
         return {
-            name: torch.from_numpy(np.asarray(m[name], dtype=np.float32)) for name in EPISODE_METRICS
+            name: torch.from_numpy(np.asarray(m[name], dtype=np.float32))
+            for name in EPISODE_METRICS
         }
 
     # ------------------------------------------------------------------ extras
