@@ -12,7 +12,13 @@ Gymnasium 1.x has no plugin entry point, so ``gym.register_envs(embodied_envs)``
 documented idiom that keeps the import from looking unused.
 """
 
-from embodied_envs.registration import DECK_ENV_ID, INSERTION_ENV_IDS, register_all
+import os
+
+# Headless MuJoCo rendering: EGL works through Mesa without a display. Respect a user's choice
+# (e.g. MUJOCO_GL=osmesa); robosuite reads this when it is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from embodied_envs.registration import DECK_ENV_ID, INSERTION_ENV_IDS, register_all  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -10,7 +10,6 @@ cannot fail by construction of the static situation (see ``docs/deck_swarm.md``)
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit, prange
 
 from embodied_envs.deck.disturbances import roll_angle, roll_rate

@@ -108,6 +108,8 @@ class InsertionEnv(ManipulationEnv):
         success_lateral_tol: and the lateral offset below this (m).
         success_tilt_tol: and the tilt below this (rad).
         reward_config: dict of :class:`~embodied_envs.insertion.rewards.RewardConfig` fields.
+        joint_armature: reflected motor inertia (kg m^2) set on every arm joint; robosuite's
+            Panda uses 5/(i+1) (a 40 kg apparent mass at the tool), ``None`` keeps that.
         max_qvel: joint speed (rad/s or m/s) above which the simulation counts as diverged.
         seed: seed of the environment's generator (every random draw goes through it).
         **kwargs: passed to robosuite's ``ManipulationEnv`` (renderers, cameras, ...).
@@ -124,7 +126,8 @@ class InsertionEnv(ManipulationEnv):
                  pose_noise=(0.0015, math.radians(1.5)), grasp_noise: float = 0.0005,
                  success_depth_tol: float = 0.001, success_lateral_tol: float = 0.001,
                  success_tilt_tol: float = math.radians(3.0), reward_config: dict | None = None,
-                 max_qvel: float = 50.0, seed: int | None = None, **kwargs) -> None:
+                 joint_armature: float | None = 0.1, max_qvel: float = 50.0,
+                 seed: int | None = None, **kwargs) -> None:
         task = task if task is not None else self.TASK
         if task is None:
             raise ValueError("task must be given: allowed values ['rj45', 'sfp']")
@@ -171,6 +174,9 @@ class InsertionEnv(ManipulationEnv):
         self.success_tilt_tol = float(success_tilt_tol)
         self.reward_config = RewardConfig.from_kwargs(reward_config)
         self.max_qvel = float(max_qvel)
+        if joint_armature is not None:
+            joint_armature = float(_check_range("joint_armature", joint_armature, 1)[0])
+        self.joint_armature = joint_armature
         kwargs.setdefault("has_renderer", False)
         kwargs.setdefault("has_offscreen_renderer", False)
         kwargs.setdefault("use_camera_obs", False)
@@ -290,6 +296,8 @@ class InsertionEnv(ManipulationEnv):
         self._ft_body = int(m.site_bodyid[self._ft_site])
         self._cams = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, f"wrist_{s}")
                       for s in ("left", "right")]
+        if self.joint_armature is not None:
+            m.dof_armature[self._arm_dof] = self.joint_armature
         bits = PART_BITS_RIGID if self.grasp == "rigid" else PART_BITS_FINGERS
         for gid in self._part_geoms:
             m.geom_contype[gid] = bits

@@ -32,7 +32,7 @@ class PlannerConfig:
     approach_speed: float = 0.01  # m per policy step
     align_speed: float = 0.002
     descend_speed: float = 0.001
-    insert_speed: float = 0.0025
+    insert_speed: float = 0.001
     seat_speed: float = 0.001  # within seat_slow_zone of the estimated seat
     seat_slow_zone: float = 0.003
     press_depth: float = 0.002  # command the tip this far below the estimated seat

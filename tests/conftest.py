@@ -1,0 +1,5 @@
+"""Project-wide test settings."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")

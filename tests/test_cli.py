@@ -1,0 +1,47 @@
+"""The ``embodied`` command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from embodied_algos.cli import main, parse_kv_pairs
+
+
+def test_parse_kv_pairs():
+    assert parse_kv_pairs(["num_agents:8", "disturbance:sway", "request_window:(5, 9)"]) == {
+        "num_agents": 8,
+        "disturbance": "sway",
+        "request_window": (5, 9),
+    }
+
+
+def test_rollout_writes_metrics_and_video(tmp_path):
+    video, out = tmp_path / "r.gif", tmp_path / "r.json"
+    rc = main(["rollout", "--episodes", "2", "--env-kwargs", "num_agents:2", "max_cycles:60",
+               "--video", str(video), "--json", str(out), "--no-progress"])  # fmt: skip
+    assert rc == 0 and video.stat().st_size > 1000
+    result = json.loads(out.read_text())
+    assert len(result["episodes"]) == 2
+    assert 0.0 <= result["summary"]["success_rate"] <= 1.0
+
+
+def test_heuristic_beats_random():
+    args = ["rollout", "--episodes", "4", "--video", "", "--no-progress", "--env-kwargs", "num_agents:2"]
+    from embodied_envs.deck.rollout import run_deck_rollout
+
+    heur = run_deck_rollout({"num_agents": 2}, episodes=4, policy="heuristic", progress=False)
+    rand = run_deck_rollout({"num_agents": 2}, episodes=4, policy="random", progress=False)
+    assert heur["summary"]["success_rate"] > rand["summary"]["success_rate"] + 0.3
+    assert main(args) == 0
+
+
+def test_bad_env_kwarg_exits_with_message():
+    proc = subprocess.run(
+        [sys.executable, "-m", "embodied_algos.cli", "rollout", "--env-kwargs", "num_agent:3"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert "did you mean 'num_agents'" in proc.stderr
