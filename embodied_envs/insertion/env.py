@@ -119,7 +119,7 @@ class InsertionEnv(ManipulationEnv):
 
     def __init__(self, robots="Panda", task: str | None = None, grasp: str = "rigid",
                  physics_dt: float = 0.001, control_freq: float = 20, horizon: int = 200,
-                 kp=(100.0, 100.0, 100.0, 100.0, 100.0, 100.0), kv=None, kp_null: float = 10.0,
+                 kp=(300.0, 300.0, 300.0, 300.0, 300.0, 300.0), kv=None, kp_null: float = 10.0,
                  action_scale=(0.01, 0.05), receptacle_pos_range: float = 0.003,
                  receptacle_yaw_range: float = math.radians(3.0),
                  grasp_offset_range=(0.0005, 0.0005, 0.002), friction_range=(0.8, 1.2),
