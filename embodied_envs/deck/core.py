@@ -17,8 +17,10 @@ no Python code runs per deck or per agent. The rules it implements are the ones 
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -49,6 +51,12 @@ from embodied_envs.deck.rewards import (
     predict_paths,
 )
 from embodied_envs.deck.rng import deck_seeds, next_int, next_uniform
+
+# numba's OpenMP layer spin-waits: on a machine whose cores are busy with anything else (a
+# learner, a second env) the parallel step slowed ~40x in our measurements, while the workqueue
+# layer degrades gracefully. A user's explicit NUMBA_THREADING_LAYER wins.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 # ---------------------------------------------------------------------------- actions
 ACTION_NAMES = ("wait", "up", "down", "left", "right", "load", "unload", "signal")
