@@ -244,25 +244,25 @@ class InsertionEnv(ManipulationEnv):
         import xml.etree.ElementTree as ET
 
         g = self.geometry
-        baseline = 0.035  # half the stereo baseline (m), across the part's height axis
-        back = 0.045  # camera height above the eef point (towards the hand)
-        target_z = g.grasp_from_tip + 0.004  # just past the tip
+        baseline = 0.055  # camera offset to each side, across the part's height axis (m)
+        back = 0.06  # camera height above the eef point, towards the hand (m)
+        target_z = g.grasp_from_tip - 0.002  # look at the tip region
         for side, sgn in (("left", 1.0), ("right", -1.0)):
             pos = np.array([0.0, sgn * baseline, -back])
             fwd = np.array([0.0, 0.0, target_z]) - pos
             fwd /= np.linalg.norm(fwd)
-            # MuJoCo cameras look along -z; choose x along the eef x axis
+            # MuJoCo cameras look along their -z; image "up" (camera y) points to the hand
             zc = -fwd
-            xc = np.array([1.0, 0.0, 0.0])
-            xc -= zc * (xc @ zc)
-            xc /= np.linalg.norm(xc)
-            yc = np.cross(zc, xc)
+            yc = np.array([0.0, 0.0, -1.0])
+            yc -= zc * (yc @ zc)
+            yc /= np.linalg.norm(yc)
+            xc = np.cross(yc, zc)
             R = np.stack([xc, yc, zc], axis=1)
             quat = np.zeros(4)
             mujoco.mju_mat2Quat(quat, R.flatten())
             cam = ET.Element("camera", attrib={
                 "name": f"wrist_{side}", "mode": "fixed", "pos": " ".join(f"{v:.5f}" for v in pos),
-                "quat": " ".join(f"{v:.6f}" for v in quat), "fovy": "60"})
+                "quat": " ".join(f"{v:.6f}" for v in quat), "fovy": "34"})
             eef.append(cam)
 
     # ------------------------------------------------------------------ references
@@ -453,11 +453,17 @@ class InsertionEnv(ManipulationEnv):
             return True
         return bool(np.max(np.abs(d.qvel)) > self.max_qvel)
 
-    def step_physics(self, action) -> tuple[float, bool, dict]:
+    def step_physics(self, action, success_fn=None) -> tuple[float, bool, dict]:
         """Advance one control period without computing robosuite observables.
 
-        Returns ``(reward, done, info)``; ``info`` has ``success``, ``sim_diverged``,
-        ``reward_case``, ``peak_force`` and the :class:`InsertionState` fields.
+        Args:
+            action: (6,) in [-1, 1] (clipped).
+            success_fn: optional ``f(state) -> bool`` replacing the geometric success test
+                (the vision detector); the reward and termination then follow it.
+
+        Returns ``(reward, done, info)``; ``info`` has ``success``, ``geometric_success``,
+        ``sim_diverged``, ``reward_case``, ``peak_force`` and the :class:`InsertionState`
+        fields.
         """
         if self.done:
             raise ValueError("executing action in terminated episode")
@@ -479,11 +485,13 @@ class InsertionEnv(ManipulationEnv):
             self.done = True
             return 0.0, True, info
         st = self.insertion_state()
+        success = bool(st.success if success_fn is None else success_fn(st))
         self.episode_peak_force = max(self.episode_peak_force, self.last_peak_force)
-        reward, case = self.reward_from_state(st, st.success)
-        info.update(success=st.success, reward_case=case, peak_force=self.last_peak_force,
+        reward, case = self.reward_from_state(st, success)
+        info.update(success=success, geometric_success=st.success, reward_case=case,
+                    peak_force=self.last_peak_force,
                     **{k: v for k, v in st.__dict__.items() if k != "success"})
-        self.done = bool(st.success) or (self.timestep >= self.horizon and not self.ignore_done)
+        self.done = success or (self.timestep >= self.horizon and not self.ignore_done)
         return reward, self.done, info
 
     def step(self, action):
