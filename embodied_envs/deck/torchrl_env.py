@@ -75,12 +75,16 @@ class DeckSwarmTorchEnv(EnvBase):
         device: device of the returned tensors (the simulation runs on the CPU).
         flat_observation: also emit ``("agents", "observation_flat")``, the view flattened and
             concatenated with the proprioceptive vector, for MLP models (BenchMARL's ``Mlp``).
+        structured_observation: emit ``("agents", "observation", "view" | "proprio")``; turn it
+            off with ``flat_observation=True`` when only the flat vector is needed (this halves
+            what a replay buffer stores; the BenchMARL task does so).
         **deck_kwargs: deck settings, see :class:`~embodied_envs.deck.config.DeckConfig`
             (``layout``, ``max_cycles``, ``disturbance``, ``congestion``, reward values, ...).
 
     Raises:
         DeckConfigError: for an unknown deck kwarg or a bad value (it names the kwarg).
-        TypeError: for a non-bool ``flat_observation``.
+        TypeError: for a non-bool ``flat_observation`` / ``structured_observation``.
+        ValueError: when both observation kinds are switched off.
     """
 
     batch_locked = True
@@ -92,15 +96,26 @@ class DeckSwarmTorchEnv(EnvBase):
         seed: int | None = None,
         device: torch.device | str = "cpu",
         flat_observation: bool = False,
+        structured_observation: bool = True,
         **deck_kwargs: Any,
     ) -> None:
-        if not isinstance(flat_observation, bool):
-            raise TypeError(f"flat_observation must be True or False, got {flat_observation!r}")
+        for name, value in (
+            ("flat_observation", flat_observation),
+            ("structured_observation", structured_observation),
+        ):
+            if not isinstance(value, bool):
+                raise TypeError(f"{name} must be True or False, got {value!r}")
+        if not (flat_observation or structured_observation):
+            raise ValueError(
+                "flat_observation=False and structured_observation=False leave the agents "
+                "without an observation; enable at least one"
+            )
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
         self.core = DeckCore(num_envs, num_agents=num_agents, **deck_kwargs)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.flat_observation = flat_observation
+        self.structured_observation = structured_observation
         self.num_envs = num_envs
         self.n_agents = self.core.num_agents
         self._started = False
@@ -136,12 +151,13 @@ class DeckSwarmTorchEnv(EnvBase):
             device=dev,
         )
         group = Composite(
-            observation=obs,
             action_mask=Categorical(2, shape=(b, n, NUM_ACTIONS), dtype=torch.bool, device=dev),
             info=info,
             shape=(b, n),
             device=dev,
         )
+        if self.structured_observation:
+            group["observation"] = obs
         if self.flat_observation:
             group["observation_flat"] = Unbounded(
                 shape=(b, n, self.flat_observation_dim), dtype=torch.float32, device=dev
@@ -266,16 +282,11 @@ class DeckSwarmTorchEnv(EnvBase):
     def _output(self, with_step: bool) -> TensorDictBase:
         """Tensors of the core's current buffers (copied: the core rewrites them in place)."""
         core, b, n, dev = self.core, self.num_envs, self.n_agents, self.device
-        view = torch.from_numpy(core.view.copy())
-        proprio = torch.from_numpy(core.proprio.copy())
         mask = torch.from_numpy(core.action_mask.copy())
         trunc = torch.from_numpy(core.truncated.copy()).reshape(b, 1)
         false = torch.zeros((b, 1), dtype=torch.bool)
         trunc_a = trunc.unsqueeze(1).expand(b, n, 1).clone()
         group = {
-            "observation": TensorDict(
-                {"view": view, "proprio": proprio}, batch_size=(b, n), device=dev
-            ),
             "action_mask": mask,
             "info": TensorDict(
                 {
@@ -288,8 +299,15 @@ class DeckSwarmTorchEnv(EnvBase):
             "terminated": torch.zeros((b, n, 1), dtype=torch.bool),
             "truncated": trunc_a.clone(),
         }
-        if self.flat_observation:
-            group["observation_flat"] = torch.cat((view.reshape(b, n, -1), proprio), dim=-1)
+        if self.structured_observation:
+            view = torch.from_numpy(core.view.copy())
+            proprio = torch.from_numpy(core.proprio.copy())
+            group["observation"] = TensorDict({"view": view, "proprio": proprio}, batch_size=(b, n))
+            if self.flat_observation:
+                group["observation_flat"] = torch.cat((view.reshape(b, n, -1), proprio), dim=-1)
+        else:  # flat only: one concatenation straight from the core's buffers (a new array)
+            flat = np.concatenate((core.view.reshape(b, n, -1), core.proprio), axis=-1)
+            group["observation_flat"] = torch.from_numpy(flat)
         if with_step:
             group["reward"] = torch.from_numpy(core.rewards.astype(np.float32)).unsqueeze(-1)
         out = TensorDict(
@@ -323,7 +341,8 @@ class DeckSwarmTorchEnv(EnvBase):
         return (
             f"{type(self).__name__}(num_envs={self.num_envs}, num_agents={self.n_agents}, "
             f"layout={self.core.layout.name!r}, max_cycles={self.core.cfg.max_cycles}, "
-            f"flat_observation={self.flat_observation}, device={self.device})"
+            f"flat_observation={self.flat_observation}, "
+            f"structured_observation={self.structured_observation}, device={self.device})"
         )
 
 

@@ -61,7 +61,7 @@ from embodied_envs.deck.core import NUM_ACTIONS
 from embodied_envs.deck.torchrl_env import GROUP, DeckSwarmTorchEnv, episode_metrics_at_done
 
 #: Keys of a task config that are not deck kwargs (the env builds them itself).
-_RESERVED = ("num_envs", "seed", "device", "flat_observation")
+_RESERVED = ("num_envs", "seed", "device", "flat_observation", "structured_observation")
 
 
 @dataclass
@@ -135,7 +135,12 @@ class DeckSwarmClass(TaskClass):
 
         def make() -> EnvBase:
             return DeckSwarmTorchEnv(
-                num_envs=num_envs, seed=seed, device=device, flat_observation=True, **config
+                num_envs=num_envs,
+                seed=seed,
+                device=device,
+                flat_observation=True,
+                structured_observation=False,  # the MLP reads the flat one; don't store both
+                **config,
             )
 
         return make

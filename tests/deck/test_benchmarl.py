@@ -76,6 +76,9 @@ class MaskAudit(Callback):
     def on_batch_collected(self, batch: TensorDictBase) -> None:
         action, mask = batch["agents", "action"], batch["agents", "action_mask"]
         assert not bool(mask.all())  # the masks do forbid something, so the audit means something
+        # the task's env only emits the flat observation the MLP reads (no duplicate in buffers)
+        assert ("agents", "observation") not in batch.keys(True)
+        assert ("agents", "observation_flat") in batch.keys(True)
         self.valid.append(bool(mask.gather(-1, action.unsqueeze(-1)).all()))
         self.frames += batch.numel()
 

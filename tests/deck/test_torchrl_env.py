@@ -45,6 +45,7 @@ def assert_td_identical(a: TensorDict, b: TensorDict) -> None:
         {"flat_observation": True, "frame_stack": 2},
         {"num_envs": 1, "num_agents": 2, "disturbance": "sway"},
         {"num_envs": 20, "disturbance": "obstacles", "congestion": False},  # parallel kernels
+        {"flat_observation": True, "structured_observation": False},
     ],
 )
 def test_check_env_specs(kwargs):
@@ -72,6 +73,13 @@ def test_spec_shapes_match_the_core():
         dim=-1,
     )
     assert torch.equal(td["agents", "observation_flat"], flat)
+    # flat-only mode gives the same vector without the structured entries
+    flat_only = make_env(
+        flat_observation=True, structured_observation=False, frame_stack=2, view_radius=2
+    )
+    td_flat = flat_only.reset()
+    assert ("agents", "observation") not in td_flat.keys(True)
+    assert torch.equal(td_flat["agents", "observation_flat"], flat)
     assert env.group_map == {"agents": [f"agent_{i}" for i in range(N)]}
     assert env.full_action_spec["agents", "action"].space.n == 8
 
@@ -203,6 +211,10 @@ def test_bad_kwargs_raise_clear_errors():
         DeckSwarmTorchEnv(num_envs=2, disturbance="storm")
     with pytest.raises(TypeError, match="flat_observation"):
         DeckSwarmTorchEnv(num_envs=2, flat_observation="yes")
+    with pytest.raises(TypeError, match="structured_observation"):
+        DeckSwarmTorchEnv(num_envs=2, structured_observation=None)
+    with pytest.raises(ValueError, match="without an observation"):
+        DeckSwarmTorchEnv(num_envs=2, structured_observation=False)
     with pytest.raises(TypeError, match="seed"):
         DeckSwarmTorchEnv(num_envs=2, seed=1.5)
 
