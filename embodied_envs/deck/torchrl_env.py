@@ -333,6 +333,20 @@ class DeckSwarmTorchEnv(EnvBase):
         }
 
     # ------------------------------------------------------------------ extras
+    def render(self, mode: str = "rgb_array", deck: int = 0) -> np.ndarray:
+        """An ``(H', W', 3)`` uint8 frame of deck ``deck`` (see :mod:`embodied_envs.deck.render`).
+
+        Raises:
+            ValueError: for a mode other than ``"rgb_array"`` or a deck outside ``[0, B)``.
+        """
+        if mode != "rgb_array":
+            raise ValueError(f"render mode {mode!r} is not supported; allowed: 'rgb_array'")
+        if isinstance(deck, bool) or not isinstance(deck, int) or not 0 <= deck < self.num_envs:
+            raise ValueError(f"deck must be an integer in [0, {self.num_envs}), got {deck!r}")
+        from embodied_envs.deck.render import render_deck
+
+        return render_deck(self.core, deck)
+
     def episode_metrics(self) -> dict[str, np.ndarray]:
         """The core's running per-deck metrics of the current episodes (see ``DeckCore``)."""
         return self.core.episode_metrics()

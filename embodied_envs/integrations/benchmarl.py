@@ -154,7 +154,9 @@ class DeckSwarmClass(TaskClass):
         return True
 
     def has_render(self, env: EnvBase) -> bool:
-        """No rendering during BenchMARL evaluation (the deck renders through its other views)."""
+        """No evaluation videos: with BenchMARL's default ``render=True`` and its CSV logger,
+        torchrl writes them through ``torchvision.io.write_video``, which torchvision 0.29 no
+        longer has, so the run would crash. ``env.render()`` still draws a deck."""
         return False
 
     def max_steps(self, env: EnvBase) -> int:

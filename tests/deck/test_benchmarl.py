@@ -100,7 +100,7 @@ def tiny_experiment_config(tmp_path) -> ExperimentConfig:
     cfg.evaluation = True
     cfg.evaluation_interval = 800
     cfg.evaluation_episodes = 2
-    cfg.render = False
+    cfg.render = True  # BenchMARL's default; the task has no render, so no video is written
     cfg.loggers = ["csv"]
     cfg.create_json = True
     cfg.save_folder = str(tmp_path)

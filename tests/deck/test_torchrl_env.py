@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -200,6 +201,18 @@ def test_partial_resets_are_reproducible():
                 )
         outs.append(td)
     assert_td_identical(outs[0], outs[1])
+
+
+def test_render_draws_a_deck():
+    env = make_env()
+    env.reset()
+    frame = env.render(deck=B - 1)
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0
+    with pytest.raises(ValueError, match="deck"):
+        env.render(deck=B)
+    with pytest.raises(ValueError, match="rgb_array"):
+        env.render(mode="human")
 
 
 def test_bad_kwargs_raise_clear_errors():
