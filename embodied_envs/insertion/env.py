@@ -44,6 +44,7 @@ GRASP_MODES = ("rigid", "fingers")
 TABLE_TOP_Z = 0.8
 # receptacle nominal position relative to the TCP's start, in the world x/y plane
 RECEPTACLE_XY_FROM_START = (0.04, -0.03)
+DEG = math.pi / 180.0
 
 
 @dataclass
@@ -81,6 +82,13 @@ def _check_range(name: str, value, n: int | None = None, nonneg: bool = True) ->
     if not np.all(np.isfinite(arr)) or (nonneg and np.any(arr < 0)):
         raise ValueError(f"{name} must be finite{' and >= 0' if nonneg else ''}, got {value!r}")
     return arr
+
+
+def _vec6(name: str, value) -> np.ndarray:
+    arr = _check_range(name, value)
+    if arr.shape not in ((1,), (6,)):
+        raise ValueError(f"{name} must be a scalar or 6 values (x, y, z, rx, ry, rz), got {value!r}")
+    return np.broadcast_to(arr, (6,)).astype(float)
 
 
 class InsertionEnv(ManipulationEnv):
@@ -121,11 +129,11 @@ class InsertionEnv(ManipulationEnv):
                  physics_dt: float = 0.001, control_freq: float = 20, horizon: int = 200,
                  kp=(300.0, 300.0, 300.0, 300.0, 300.0, 300.0), kv=None, kp_null: float = 10.0,
                  action_scale=(0.01, 0.05), receptacle_pos_range: float = 0.003,
-                 receptacle_yaw_range: float = math.radians(3.0),
+                 receptacle_yaw_range: float = 3.0 * DEG,
                  grasp_offset_range=(0.0005, 0.0005, 0.002), friction_range=(0.8, 1.2),
-                 pose_noise=(0.0015, math.radians(1.5)), grasp_noise: float = 0.0005,
+                 pose_noise=(0.0015, 1.5 * DEG), grasp_noise: float = 0.0005,
                  success_depth_tol: float = 0.001, success_lateral_tol: float = 0.001,
-                 success_tilt_tol: float = math.radians(3.0), reward_config: dict | None = None,
+                 success_tilt_tol: float = 3.0 * DEG, reward_config: dict | None = None,
                  joint_armature: float | None = 0.1, max_qvel: float = 50.0,
                  seed: int | None = None, **kwargs) -> None:
         task = task if task is not None else self.TASK
@@ -152,12 +160,12 @@ class InsertionEnv(ManipulationEnv):
             raise ValueError(f"horizon={horizon!r} must be a positive integer")
         self.physics_dt = float(physics_dt)
         self.n_substeps = int(round(n_sub))
-        kp = np.broadcast_to(_check_range("kp", kp), (6,)).astype(float)
+        kp = _vec6("kp", kp)
         if np.any(kp <= 0):
             raise ValueError(f"kp must be > 0, got {kp!r}")
         self.kp = kp
         self.kv = (2.0 * np.sqrt(kp) if kv is None
-                   else np.broadcast_to(_check_range("kv", kv), (6,)).astype(float))
+                   else _vec6("kv", kv))
         self.kp_null = float(_check_range("kp_null", kp_null, 1)[0])
         self.action_scale = _check_range("action_scale", action_scale, 2)
         self.receptacle_pos_range = float(_check_range("receptacle_pos_range", receptacle_pos_range, 1)[0])

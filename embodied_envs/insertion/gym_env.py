@@ -207,7 +207,8 @@ class InsertionGymEnv(gym.Env):
         reward, done, info = self.sim.step_physics(a, success_fn=success_fn)
         diverged = bool(info["sim_diverged"])
         if diverged:
-            obs = self._last_obs  # the last finite observation
+            obs = {k: np.copy(v) if isinstance(v, np.ndarray) else v
+                   for k, v in self._last_obs.items()}  # the last finite observation
             terminated, truncated = True, False
         else:
             if self._detector is None or self._stereo is None:

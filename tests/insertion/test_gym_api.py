@@ -1,0 +1,100 @@
+"""Gymnasium / SB3 API conformance, spaces, shapes, dtypes, registration."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import robosuite
+from gymnasium.utils.env_checker import check_env
+from insertion_helpers import ENV_IDS
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from embodied_envs.insertion.gym_env import InsertionGymEnv
+
+
+@pytest.mark.parametrize("task", sorted(ENV_IDS))
+@pytest.mark.parametrize("obs_mode", ["state", "pixels"])
+def test_check_env_gymnasium_and_sb3(task, obs_mode):
+    env = gym.make(ENV_IDS[task], obs_mode=obs_mode)
+    try:
+        assert isinstance(env.unwrapped, InsertionGymEnv)
+        assert env.unwrapped.task == task
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)  # gymnasium's checker warns, not raises
+            check_env(env.unwrapped, skip_render_check=True)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*unconventional shape.*")
+            sb3_check_env(env.unwrapped, warn=True)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "pixels"])
+def test_observation_shapes_and_dtypes(obs_mode):
+    env = gym.make(ENV_IDS["sfp"], obs_mode=obs_mode, render_mode="rgb_array")
+    try:
+        obs, info = env.reset(seed=3)
+        keys = {"ft", "proprio", "plan_action", "contact_phase"}
+        keys |= {"stereo"} if obs_mode == "pixels" else {"pose"}
+        assert set(obs) == keys
+        assert obs["ft"].shape == (6, 8) and obs["ft"].dtype == np.float32
+        assert obs["proprio"].shape == (7, 8) and obs["proprio"].dtype == np.float32
+        assert obs["plan_action"].shape == (6,) and obs["plan_action"].dtype == np.float32
+        assert obs["contact_phase"] in (0, 1)
+        if obs_mode == "pixels":
+            assert obs["stereo"].shape == (2, 8, 84, 84, 3) and obs["stereo"].dtype == np.uint8
+        else:
+            assert obs["pose"].shape == (6,) and obs["pose"].dtype == np.float32
+        for _ in range(3):
+            obs, r, term, trunc, info = env.step(obs["plan_action"])
+            assert env.observation_space.contains(obs)
+            assert np.isfinite(r)
+        # the newest proprio column is the current joint angles, older ones are the history
+        q = env.unwrapped.sim._d.qpos[:7]
+        np.testing.assert_allclose(obs["proprio"][:, -1], q, atol=1e-6)
+        assert not np.allclose(obs["proprio"][:, 0], obs["proprio"][:, -1])
+        frame = env.render()
+        assert frame.shape == (84, 168, 3) and frame.dtype == np.uint8
+    finally:
+        env.close()
+
+
+def test_stereo_frames_show_the_scene_and_differ_between_cameras():
+    env = gym.make(ENV_IDS["rj45"], obs_mode="pixels")
+    try:
+        obs, _ = env.reset(seed=0)
+        left, right = obs["stereo"][0, -1].astype(int), obs["stereo"][1, -1].astype(int)
+        assert left.std() > 10 and right.std() > 10
+        assert np.abs(left - right).mean() > 1.0
+        for _ in range(5):
+            obs, *_ = env.step(obs["plan_action"])
+        assert np.abs(obs["stereo"][0, -1].astype(int) - obs["stereo"][0, 0].astype(int)).mean() > 0.5
+    finally:
+        env.close()
+
+
+def test_time_limit_truncates():
+    env = gym.make(ENV_IDS["rj45"], obs_mode="state", horizon=5)
+    try:
+        env.reset(seed=0)
+        for _ in range(5):
+            _, _, term, trunc, _ = env.step(np.zeros(6, np.float32))
+        assert trunc and not term
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("name", ["RJ45Insertion", "SFPInsertion"])
+def test_robosuite_make(name):
+    env = robosuite.make(name, robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+                         use_camera_obs=False)
+    try:
+        obs = env.reset()
+        assert "tip_in_receptacle" in obs and "wrist_ft" in obs
+        low, high = env.action_spec
+        assert low.shape == (6,)
+        obs, reward, done, info = env.step(np.zeros(6))
+        assert np.isfinite(reward) and "success" in info
+    finally:
+        env.close()

@@ -1,0 +1,128 @@
+"""Planner success, bounded forces, divergence handling, F/T bias, controller tracking."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from insertion_helpers import ENV_IDS, EXACT
+
+from embodied_envs.insertion.rewards import RewardConfig, insertion_reward
+
+
+def _run_planner(env, seed):
+    obs, _ = env.reset(seed=seed)
+    ret = 0.0
+    while True:
+        obs, r, term, trunc, info = env.step(obs["plan_action"])
+        ret += r
+        if term or trunc:
+            return info, ret, env.unwrapped.sim.episode_peak_force
+
+
+@pytest.mark.parametrize("task", sorted(ENV_IDS))
+def test_planner_with_exact_pose_succeeds(task):
+    env = gym.make(ENV_IDS[task], obs_mode="state", **EXACT)
+    try:
+        for seed in range(3):
+            info, ret, peak = _run_planner(env, seed)
+            assert info["success"] and info["geometric_success"], (seed, info)
+            assert not info["sim_diverged"]
+            assert info["l_x"] <= 0.001
+            assert ret > 150.0  # the +200 bonus minus the approach shaping
+            assert peak < 500.0  # bounded contact force, no interpenetration blow-up
+    finally:
+        env.close()
+
+
+def test_planner_with_pose_noise_fails_sometimes():
+    env = gym.make(ENV_IDS["rj45"], obs_mode="state")
+    try:
+        results = [_run_planner(env, seed)[0]["success"] for seed in range(4)]
+        assert not all(results)
+    finally:
+        env.close()
+
+
+def test_contact_phase_switches_during_insertion():
+    env = gym.make(ENV_IDS["rj45"], obs_mode="state", **EXACT)
+    try:
+        obs, _ = env.reset(seed=0)
+        phases = [obs["contact_phase"]]
+        while True:
+            obs, r, term, trunc, info = env.step(obs["plan_action"])
+            phases.append(obs["contact_phase"])
+            if term or trunc:
+                break
+        assert phases[0] == 0 and 1 in phases
+    finally:
+        env.close()
+
+
+def test_diverged_simulation_ends_episode_without_nans(rj45_state):
+    env = rj45_state
+    env.reset(seed=0)
+    env.unwrapped.sim._d.qvel[:7] = 1e6  # a blown-up state
+    obs, r, term, trunc, info = env.step(np.zeros(6, np.float32))
+    assert info["sim_diverged"] is True
+    assert term and not trunc
+    assert np.isfinite(r)
+    for v in obs.values():
+        assert np.all(np.isfinite(np.asarray(v, dtype=float)))
+
+
+def test_wrist_ft_is_bias_compensated_at_rest(rj45_state):
+    env = rj45_state
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(np.zeros(6, np.float32))
+    ft = obs["ft"][:, -1]
+    raw = env.unwrapped.sim._d.sensordata[env.unwrapped.sim._f_adr:env.unwrapped.sim._f_adr + 3]
+    assert np.linalg.norm(raw) > 3.0  # the gripper and part do weigh something
+    assert np.linalg.norm(ft[:3]) < 0.2 and np.linalg.norm(ft[3:]) < 0.05
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_controller_moves_by_the_commanded_increment(rj45_state, axis):
+    env = rj45_state
+    env.reset(seed=0)
+    sim = env.unwrapped.sim
+    p0 = sim._d.site_xpos[sim._tcp_site].copy()
+    a = np.zeros(6, np.float32)
+    a[axis] = 0.5
+    for _ in range(4):
+        env.step(a)
+    a[:] = 0
+    for _ in range(3):
+        env.step(a)
+    moved = sim._d.site_xpos[sim._tcp_site] - p0
+    expected = np.zeros(3)
+    expected[axis] = 4 * 0.5 * sim.action_scale[0]
+    np.testing.assert_allclose(moved, expected, atol=1.5e-3)
+
+
+def test_reward_cases():
+    cfg = RewardConfig()
+    r, case = insertion_reward(cfg, l_x_mm=30.0, depth_mm=15.0, force=0.0, success=False)
+    assert case == "approach" and r == pytest.approx(0.01 * (15 - 30))
+    r, case = insertion_reward(cfg, l_x_mm=5.0, depth_mm=15.0, force=50.0, success=False)
+    assert case == "jam" and r == pytest.approx(0.005 * 10)
+    r, case = insertion_reward(cfg, l_x_mm=5.0, depth_mm=15.0, force=1.0, success=False)
+    assert case == "insert" and r == pytest.approx(0.02 * 10)
+    assert insertion_reward(cfg, 0.0, 15.0, 1.0, True) == (200.0, "success")
+
+
+def test_fingers_grasp_holds_the_part_and_lets_it_move():
+    env = gym.make(ENV_IDS["rj45"], obs_mode="state", grasp="fingers", **EXACT)
+    try:
+        obs, _ = env.reset(seed=0)
+        sim = env.unwrapped.sim
+        d = sim._d
+        start = d.site_xpos[sim._tip_site] - d.site_xpos[sim._tcp_site]
+        for _ in range(15):
+            obs, r, term, trunc, info = env.step(obs["plan_action"])
+            if term or trunc:
+                break
+        now = d.site_xpos[sim._tip_site] - d.site_xpos[sim._tcp_site]
+        assert np.linalg.norm(now - start) < 0.003  # still in the hand after moving
+        assert sim._part_free_qpos is not None  # a free body, not welded
+    finally:
+        env.close()
