@@ -13,7 +13,8 @@ near its initial posture. Orientation errors are rotation vectors. ``K_p`` is in
 The setpoint moves linearly (position) and by slerp (orientation) from the pose at the start of
 the control period to the goal over the whole period, so ``V_d`` is constant within a period.
 
-Everything is computed from ``mujoco`` data directly (``mj_jacSite``, ``mj_fullM``) to keep the
+Everything is computed from ``mujoco`` data directly (``mj_jacSite``, ``mj_solveM`` with the
+full inertia including the fingers, a 6x6 Cholesky for ``Lambda``) to keep the
 1 kHz loop cheap; the caller runs ``mj_step1`` / :meth:`apply` / ``mj_step2``.
 """
 
@@ -67,7 +68,13 @@ class TaskSpaceImpedance:
         self._qd = np.zeros(4)
         self._dq = np.zeros(4)
         self._rv = np.zeros(3)
-        self._eye = np.eye(self.n)
+        self._X = np.zeros((6, nv))
+        self._A = np.zeros((6, 6))
+        self._F = np.zeros(6)
+        self._err = np.zeros(6)
+        self._tn = np.zeros((1, nv))
+        self._y = np.zeros((1, nv))
+        self._lw = np.zeros(6)
         # period state
         self._p0 = np.zeros(3)
         self._dp = np.zeros(3)
@@ -117,10 +124,12 @@ class TaskSpaceImpedance:
         jac = self._jac
         mujoco.mj_jacSite(m, d, jac[:3], jac[3:], self.site_id)
         J = jac[:, dof]
-        mujoco.mj_fullM(m, self._M, d.qM)
-        Minv = np.linalg.inv(self._M[dof, dof])
-        MinvJt = Minv @ J.T
-        Lam = np.linalg.inv(J @ MinvJt)
+        # A = J M^-1 J^T with the full (arm + gripper) inertia, Lambda = A^-1 via Cholesky
+        X = self._X
+        mujoco.mj_solveM(m, d, X, jac)
+        A = self._A
+        np.matmul(J, X[:, dof].T, out=A)
+        mujoco.mju_cholFactor(A, 0.0)
         qvel = d.qvel[dof]
         vel = J @ qvel
         # setpoint
@@ -131,14 +140,19 @@ class TaskSpaceImpedance:
         mujoco.mju_negQuat(self._qneg, self._quat)
         mujoco.mju_mulQuat(self._qerr, self._qd, self._qneg)
         mujoco.mju_quat2Vel(self._rv, self._qerr, 1.0)
-        err = np.empty(6)
+        err = self._err
         err[:3] = pos_d - d.site_xpos[self.site_id]
         err[3:] = self._rv
-        F = Lam @ (self.kp * err - self.kv * (vel - self._vd))
+        acc = self.kp * err - self.kv * (vel - self._vd)
+        F = self._F
+        mujoco.mju_cholSolve(F, A, acc)
         tau = J.T @ F + d.qfrc_bias[dof]
-        # null space posture
-        q = d.qpos[self.qpos]
-        tau_null = self.kp_null * (self.q_null - q) - self.kv_null * qvel
-        Jbar = MinvJt @ Lam  # (n, 6)
-        tau += tau_null - J.T @ (Jbar.T @ tau_null)
+        # null space posture, dynamically consistent: tau_n - J^T Lambda J M^-1 tau_n
+        tn = self._tn
+        tn[0, dof] = self.kp_null * (self.q_null - d.qpos[self.qpos]) - self.kv_null * qvel
+        y = self._y
+        mujoco.mj_solveM(m, d, y, tn)
+        lw = self._lw
+        mujoco.mju_cholSolve(lw, A, J @ y[0, dof])
+        tau += tn[0, dof] - J.T @ lw
         d.ctrl[self.act] = tau
