@@ -20,6 +20,20 @@ DRAW_GROUP = 2
 HIDDEN_GROUP = 3
 
 
+def preload_triton() -> None:
+    """Import ``triton`` (if installed) before the first GL context exists.
+
+    Mesa's llvmpipe (the headless EGL/OSMesa renderer here) and triton each bring an LLVM;
+    loading triton *after* a Mesa context is up crashes the process (segfault). torch 2.14
+    imports triton lazily, e.g. on the first ``torch.optim.Adam.step()``, so training on pixel
+    observations would crash. Loading triton first avoids the clash.
+    """
+    try:
+        import triton  # noqa: F401
+    except Exception:  # not installed, or no usable backend: nothing to clash with
+        pass
+
+
 def prepare_model_for_wrist_cameras(env) -> None:
     """Move geoms between groups so that the cameras draw only what is in view."""
     m = env._m
@@ -52,6 +66,7 @@ class StereoRenderer:
     """
 
     def __init__(self, env, height: int = 84, width: int = 84) -> None:
+        preload_triton()
         prepare_model_for_wrist_cameras(env)
         self.env = env
         self.renderer = mujoco.Renderer(env._m, height=height, width=width)

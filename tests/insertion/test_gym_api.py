@@ -98,3 +98,27 @@ def test_robosuite_make(name):
         assert np.isfinite(reward) and "success" in info
     finally:
         env.close()
+
+
+def test_torch_optimizer_after_rendering_does_not_crash(tmp_path):
+    """Mesa's LLVM vs triton's: the renderer preloads triton (see cameras.preload_triton)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "render_then_adam.py"
+    script.write_text(
+        "import os\n"
+        "os.environ.setdefault('MUJOCO_GL', 'egl')\n"
+        "import gymnasium as gym, torch, embodied_envs\n"
+        "env = gym.make('embodied_envs/RJ45Insertion-v0', obs_mode='pixels')\n"
+        "env.reset(seed=0)\n"
+        "net = torch.nn.Linear(3, 1)\n"
+        "opt = torch.optim.Adam(net.parameters())\n"
+        "net(torch.zeros(2, 3)).sum().backward()\n"
+        "opt.step()\n"
+        "env.close()\n"
+        "print('ok')\n")
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "ok" in res.stdout
