@@ -3,6 +3,7 @@
 * :class:`DeckCore` — the batched simulator (B decks, numba-compiled step);
 * :class:`DeckSwarmParallelEnv` — PettingZoo ``ParallelEnv`` of one deck
   (``embodied_envs/DeckSwarm-v0``);
+* :class:`DeckSwarmTorchEnv` — native TorchRL ``EnvBase`` over B decks;
 * :class:`HeuristicPolicy` — a greedy scripted baseline;
 * :func:`load_layout` / :func:`parse_map` — built-in layouts and the text map format.
 
@@ -16,6 +17,7 @@ from embodied_envs.deck.layout import BUILTIN_LAYOUTS, Layout, MapError, load_la
 from embodied_envs.deck.observations import PROPRIO_FIELDS, VIEW_CHANNELS
 from embodied_envs.deck.parallel_env import DeckSwarmParallelEnv
 from embodied_envs.deck.rewards import EVENT_NAMES
+from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
 __all__ = [
     "ACTION_NAMES",
@@ -28,6 +30,7 @@ __all__ = [
     "DeckConfigError",
     "DeckCore",
     "DeckSwarmParallelEnv",
+    "DeckSwarmTorchEnv",
     "HeuristicPolicy",
     "Layout",
     "MapError",

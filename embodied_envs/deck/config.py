@@ -55,6 +55,8 @@ class DeckConfig:
     # --- rewards
     rewards: RewardTable = field(default_factory=RewardTable)
     efficient_fraction: float = 0.8
+    # --- optional potential-based shaping (0 = the paper's rewards exactly)
+    shaping: float = 0.0
     # --- congestion term r^s = delta * (delta_v U_v / n + delta_e U_e / n)
     congestion: bool = True
     congestion_delta: float = -0.1
@@ -163,9 +165,11 @@ class DeckConfig:
             "step_seconds",
             "slip_gain",
             "handling_fail_gain",
+            "shaping",
         ):
             _check_number(name, getattr(self, name))
-        for name in ("sway_amplitude_deg", "sway_frequency_hz", "slip_gain", "handling_fail_gain"):
+        for name in ("sway_amplitude_deg", "sway_frequency_hz", "slip_gain", "handling_fail_gain",
+                     "shaping"):  # fmt: skip
             if getattr(self, name) < 0:
                 raise DeckConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.step_seconds <= 0:

@@ -11,7 +11,8 @@ no Python code runs per deck or per agent. The rules it implements are the ones 
    (agent collisions); following into a cell that is being vacated is allowed;
 3. load / unload on the agent's cell (overload, efficient load, execution errors, deliveries);
 4. requests: open requests whose window closes now time out, empty aircraft may issue new ones;
-5. congestion term, rewards = events @ weights + congestion;
+5. congestion term (and the optional shaping term), rewards = events @ weights + congestion
+   + shaping;
 6. time advances, dynamic obstacles age, clear and appear.
 """
 
@@ -26,7 +27,15 @@ from numba import njit, prange
 
 from embodied_envs.deck.config import DeckConfig, DeckConfigError
 from embodied_envs.deck.disturbances import roll_angle, update_obstacles
-from embodied_envs.deck.layout import FLOOR, SPAWN, SUPPLY, Layout, load_layout
+from embodied_envs.deck.layout import (
+    FLOOR,
+    SPAWN,
+    SUPPLY,
+    UNREACHABLE,
+    Layout,
+    distance_fields,
+    load_layout,
+)
 from embodied_envs.deck.observations import (
     NUM_CHANNELS,
     NUM_PROPRIO,
@@ -128,7 +137,9 @@ NUM_STATS = len(STAT_NAMES)
     FP_DELTA_V,
     FP_DELTA_E,
     FP_NORM,
-) = range(12)
+    FP_SHAPING,
+    FP_TRIP,
+) = range(14)
 
 
 def kernel_params(cfg: DeckConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +175,8 @@ def kernel_params(cfg: DeckConfig) -> tuple[np.ndarray, np.ndarray]:
             cfg.congestion_delta_v,
             cfg.congestion_delta_e,
             cfg.norm,
+            cfg.shaping,
+            0.0,  # FP_TRIP, set by DeckCore from the layout (supply -> aircraft distance)
         ],
         dtype=np.float64,
     )
@@ -187,6 +200,26 @@ def _issue_request(b, k, t_now, req_active, req_amount, req_rem, req_open, req_d
     req_open[b, k] = t_open
     req_due[b, k] = t_due
     stats[b, ST_ISSUED] += 1
+
+
+@njit(cache=True)
+def potential(b, i, pos, load, req_active, req_rem, req_due, now, dist_supply, dist_target, trip):
+    """Shaping potential Φ of agent i: minus its remaining trip length, in cells.
+
+    Empty: distance to the nearest supply point plus ``trip`` (the layout's mean supply-to-aircraft
+    distance). Loaded: distance to the nearest aircraft with an active request still owed
+    (``trip`` when there is none). So loading keeps Φ level, driving towards the goal raises it,
+    and the drop comes at delivery, where +3 is paid.
+    """
+    r = pos[b, i, 0]
+    c = pos[b, i, 1]
+    if load[b, i] == 0:
+        return -(dist_supply[r, c] + trip)
+    best = trip
+    for k in range(req_active.shape[1]):
+        if req_active[b, k] and req_rem[b, k] > 0 and req_due[b, k] >= now:
+            best = min(best, float(dist_target[k, r, c]))
+    return -best
 
 
 @njit(cache=True)
@@ -235,7 +268,8 @@ def reset_deck(
 def step_deck(
     b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
     req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
-    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward,
+    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
+    shaping, phi,
 ):  # fmt: skip
     """Advance deck ``b`` by one step under ``actions[b]`` (see the module docstring)."""
     n = pos.shape[1]
@@ -247,6 +281,11 @@ def step_deck(
     p_slip = min(1.0, fp[FP_SLIP_GAIN] * abs_theta)
     p_fail = min(1.0, fp[FP_FAIL_GAIN] * abs_theta)
     downhill = 1 if theta > 0 else -1
+    shape_scale = fp[FP_SHAPING]
+    if shape_scale != 0.0:
+        for i in range(n):
+            phi[b, i] = potential(b, i, pos, load, req_active, req_rem, req_due, now, dist_supply,
+                                  dist_target, fp[FP_TRIP])  # fmt: skip
 
     # ---- 0. bookkeeping: events, history of positions
     for i in range(n):
@@ -421,6 +460,7 @@ def step_deck(
             b, pos, prev, hist, ip[IP_BETA_L], pred[b], ip[IP_BETA_H],
             fp[FP_DELTA], fp[FP_DELTA_V], fp[FP_DELTA_E], fp[FP_NORM], cong,
         )  # fmt: skip
+    norm_len = h + w
     for i in range(n):
         rew = 0.0
         for e in range(NUM_EVENTS):
@@ -429,6 +469,13 @@ def step_deck(
             rew += cong[b, i]
         else:
             cong[b, i] = 0.0
+        if shape_scale != 0.0:
+            phi_next = potential(b, i, pos, load, req_active, req_rem, req_due, now + 1,
+                                 dist_supply, dist_target, fp[FP_TRIP])  # fmt: skip
+            shaping[b, i] = shape_scale * (phi_next - phi[b, i]) / norm_len
+            rew += shaping[b, i]
+        else:
+            shaping[b, i] = 0.0
         rewards[b, i] = rew
         cum_reward[b, i] += rew
 
@@ -446,7 +493,8 @@ def step_deck(
 def _step_batch_parallel(
     active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
     req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
-    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward,
+    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
+    shaping, phi,
 ):  # fmt: skip
     for b in prange(pos.shape[0]):
         if active[b]:
@@ -454,7 +502,7 @@ def _step_batch_parallel(
                 b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
                 req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
                 target_id, occ, cnt, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
-                cum_reward,
+                cum_reward, dist_supply, dist_target, shaping, phi,
             )  # fmt: skip
 
 
@@ -462,7 +510,8 @@ def _step_batch_parallel(
 def _step_batch_serial(
     active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
     req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
-    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward,
+    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
+    shaping, phi,
 ):  # fmt: skip
     for b in range(pos.shape[0]):
         if active[b]:
@@ -470,7 +519,7 @@ def _step_batch_serial(
                 b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
                 req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
                 target_id, occ, cnt, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
-                cum_reward,
+                cum_reward, dist_supply, dist_target, shaping, phi,
             )  # fmt: skip
 
 
@@ -501,7 +550,7 @@ class DeckCore:
         **kwargs: deck settings (see :class:`~embodied_envs.deck.config.DeckConfig`).
 
     After :meth:`reset` / :meth:`step`, :attr:`rewards` ``(B, N)``, :attr:`events` ``(B, N, E)``,
-    :attr:`congestion` ``(B, N)`` and :attr:`stats` ``(B, STATS)`` describe the last step and the
+    :attr:`congestion` ``(B, N)``, :attr:`shaping` ``(B, N)`` and :attr:`stats` ``(B, STATS)`` describe the last step and the
     running episode; :meth:`observe` writes observations.
     """
 
@@ -535,6 +584,10 @@ class DeckCore:
         self.num_aircraft = len(lay.target_cells)
         self.ip, self.fp = kernel_params(cfg)
         self.weights = event_weights(cfg)
+        self.dist_supply = distance_fields(lay.static_obstacle, lay.supply_cells).min(axis=0)
+        self.dist_target = distance_fields(lay.static_obstacle, lay.target_cells)
+        trip = self.dist_supply[lay.target_cells[:, 0], lay.target_cells[:, 1]]
+        self.fp[FP_TRIP] = float(trip[trip < UNREACHABLE].mean()) if (trip < UNREACHABLE).any() else 0.0
 
     def _alloc(self) -> None:
         b, n, a, cfg = self.num_envs, self.cfg.num_agents, self.num_aircraft, self.cfg
@@ -561,6 +614,8 @@ class DeckCore:
         self.scratch = np.zeros((b, len(self.spawn)), np.int32)
         self.events = np.zeros((b, n, NUM_EVENTS), np.int32)
         self.congestion = np.zeros((b, n), np.float64)
+        self.shaping = np.zeros((b, n), np.float64)
+        self._phi = np.zeros((b, n), np.float64)
         self.rewards = np.zeros((b, n), np.float64)
         self.cum_reward = np.zeros((b, n), np.float64)
         self.stats = np.zeros((b, NUM_STATS), np.int64)
@@ -604,6 +659,7 @@ class DeckCore:
             self.req_due, self.t, self.rng, self.spawn, self.occ, self.scratch, self.ip,
             self.stats, self.cum_reward, self.events, self.congestion, self.rewards,
         )  # fmt: skip
+        self.shaping[mask] = 0.0
         self.observe(which=mask, fresh=mask)
 
     def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> None:
@@ -623,7 +679,7 @@ class DeckCore:
             self.req_due, self.t, self.rng, self.static, self.walkable_floor, self.is_supply,
             self.target_id, self.occ, self.cnt, self.tgt, self.pred, self.ip, self.fp,
             self.weights, self.events, self.congestion, self.rewards, self.stats,
-            self.cum_reward,
+            self.cum_reward, self.dist_supply, self.dist_target, self.shaping, self._phi,
         )  # fmt: skip
         self.observe(which=mask)
 

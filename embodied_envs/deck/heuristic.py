@@ -11,32 +11,12 @@ a floor to beat, not an optimum.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 from numba import njit, prange
 
 from embodied_envs.deck.core import DeckCore
+from embodied_envs.deck.layout import distance_fields
 from embodied_envs.deck.rng import deck_seeds, next_uniform
-
-_UNREACHABLE = np.iinfo(np.int32).max // 2
-
-
-def distance_fields(static: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``(P, H, W)`` BFS step distances from every cell to each point, avoiding static obstacles."""
-    h, w = static.shape
-    out = np.full((len(points), h, w), _UNREACHABLE, dtype=np.int32)
-    for p, (r0, c0) in enumerate(points):
-        out[p, r0, c0] = 0
-        queue = deque([(int(r0), int(c0))])
-        while queue:
-            r, c = queue.popleft()
-            d = out[p, r, c] + 1
-            for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-                if 0 <= nr < h and 0 <= nc < w and not static[nr, nc] and out[p, nr, nc] > d:
-                    out[p, nr, nc] = d
-                    queue.append((nr, nc))
-    return out
 
 
 @njit(cache=True, parallel=True)

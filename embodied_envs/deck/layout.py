@@ -22,6 +22,7 @@ map raises :class:`MapError` naming the row and column (both 1-based, counted in
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -41,6 +42,8 @@ _CHAR_TO_KIND = {
 }
 OBSTACLE_KINDS = (ISLAND, AIRCRAFT_BODY, ELEVATOR)
 BUILTIN_LAYOUTS = ("small", "large")
+#: distance of a cell from which a point cannot be reached
+UNREACHABLE = np.iinfo(np.int32).max // 2
 
 
 class MapError(ValueError):
@@ -150,3 +153,21 @@ def load_layout(layout: str | Path | Layout) -> Layout:
     if isinstance(layout, str):
         return parse_map(layout)
     raise TypeError(f"layout must be a name, a path, map text or a Layout, got {type(layout)!r}")
+
+
+def distance_fields(static: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(P, H, W)`` BFS step distances from every cell to each point, avoiding static obstacles
+    (:data:`UNREACHABLE` where a point cannot be reached)."""
+    h, w = static.shape
+    out = np.full((len(points), h, w), UNREACHABLE, dtype=np.int32)
+    for p, (r0, c0) in enumerate(points):
+        out[p, r0, c0] = 0
+        queue = deque([(int(r0), int(c0))])
+        while queue:
+            r, c = queue.popleft()
+            d = out[p, r, c] + 1
+            for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 <= nr < h and 0 <= nc < w and not static[nr, nc] and out[p, nr, nc] > d:
+                    out[p, nr, nc] = d
+                    queue.append((nr, nc))
+    return out

@@ -34,7 +34,7 @@ def test_invariants_hold_every_step(ep):
     n, disturbance, actions, seed = ep
     core = DeckCore(
         num_envs=2, num_agents=n, disturbance=disturbance, max_cycles=50, request_rate=0.3,
-        sway_amplitude_deg=15.0, obstacle_rate=0.5,
+        sway_amplitude_deg=15.0, obstacle_rate=0.5, shaping=float(seed % 3),
     )  # fmt: skip
     core.reset(seed=seed)
     cap = core.cfg.capacity
@@ -50,7 +50,7 @@ def test_invariants_hold_every_step(ep):
         assert np.all((core.load >= 0) & (core.load <= cap))
         drawn = core.stats[:, ST_DRAWN]
         assert np.array_equal(drawn, core.load.sum(axis=1) + core.stats[:, ST_DELIVERED])
-        expected = core.events.astype(np.float64) @ core.weights + core.congestion
+        expected = core.events.astype(np.float64) @ core.weights + core.congestion + core.shaping
         np.testing.assert_allclose(core.rewards, expected, rtol=0, atol=1e-12)
         assert np.all(np.isfinite(core.view)) and np.all(np.isfinite(core.proprio))
 

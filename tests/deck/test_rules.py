@@ -192,3 +192,18 @@ def test_congestion_off_gives_zero_term():
     core = scenario(positions=[(2, 3), (2, 1)], congestion=False)
     step(core, WAIT, RIGHT)
     assert np.all(core.congestion[0] == 0.0)
+
+
+def test_shaping_is_potential_based_and_off_by_default():
+    core = scenario(positions=[(2, 2), (2, 4)])
+    step(core, LEFT, WAIT)
+    assert np.all(core.shaping[0] == 0.0)
+    core = scenario(positions=[(2, 2), (2, 4)], shaping=2.0)
+    norm = sum(core.layout.shape)
+    step(core, LEFT, WAIT)  # empty robot one cell closer to the supply point at (0, 0)
+    assert core.shaping[0, 0] == pytest.approx(2.0 / norm)
+    assert core.shaping[0, 1] == 0.0
+    step(core, RIGHT, WAIT)  # and back: the two steps cancel (telescoping potential)
+    assert core.shaping[0, 0] == pytest.approx(-2.0 / norm)
+    total = core.events[0].astype(float) @ core.weights + core.shaping[0]
+    assert core.rewards[0] == pytest.approx(total)

@@ -1,0 +1,317 @@
+"""EDPF-BDR training on the batched TorchRL deck env: collect, estimate advantages, update.
+
+One iteration: ``rollout_len`` steps of all ``num_envs`` decks under π_final (λ frozen for the
+iteration), GAE for the team (V_shared on the global state) and for every agent (V_indep),
+``n_epochs`` passes of shuffled minibatches through :class:`EDPFLoss`, the EMA of the diversity
+updated after every minibatch, then λ recomputed. Logs go to TensorBoard and ``progress.csv``;
+checkpoints hold everything needed to resume bit for bit (networks, optimiser, regulator, the
+env's full state, the carried observation and every RNG).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.objectives.value.functional import generalized_advantage_estimate
+
+from embodied_algos.edpf_bdr.config import EDPFConfig
+from embodied_algos.edpf_bdr.diversity import DiversityRegulator, pairwise_exact_w2
+from embodied_algos.edpf_bdr.fusion import fuse, log_prob, masked_probs
+from embodied_algos.edpf_bdr.loss import EDPFLoss
+from embodied_algos.edpf_bdr.networks import CentralCritic, IndividualPolicies, SharedActor
+from embodied_envs.deck.core import NUM_ACTIONS
+from embodied_envs.deck.observations import NUM_CHANNELS, NUM_PROPRIO
+from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
+
+GROUP = "agents"
+CHECKPOINT = "checkpoint.pt"
+LOG_KEYS = ("success_rate", "reward", "collisions", "D_current", "lambda")
+
+
+class EDPFAgent(torch.nn.Module):
+    """The three networks and λ: what acts, what is saved, what is exported."""
+
+    def __init__(self, cfg: EDPFConfig, n_agents: int, view_shape: tuple[int, int, int, int],
+                 state_dim: int) -> None:  # fmt: skip
+        super().__init__()
+        self.shared = SharedActor(view_shape, NUM_PROPRIO, NUM_ACTIONS, hidden=cfg.shared_hidden)
+        self.critic = CentralCritic(state_dim, hidden=cfg.critic_hidden)
+        self.indep = IndividualPolicies(
+            n_agents, view_shape, NUM_PROPRIO, NUM_ACTIONS, conv_hidden=cfg.conv_hidden,
+            feature_dim=cfg.feature_dim, lstm_hidden=cfg.lstm_hidden,
+        )  # fmt: skip
+
+    @torch.no_grad()
+    def act(self, view, proprio, mask, lam: float, greedy: bool = False, generator=None):
+        """Sample from π_final for ``(B, N, ...)`` observations; returns action, log-prob, probs."""
+        s_logits = self.shared(view, proprio)
+        i_logits, _ = self.indep(view, proprio)
+        probs = fuse(s_logits, i_logits, lam, mask)
+        if greedy:
+            action = probs.argmax(-1)
+        else:
+            flat = probs.reshape(-1, probs.shape[-1])
+            action = torch.multinomial(flat, 1, generator=generator).reshape(probs.shape[:-1])
+        return action, log_prob(probs, action), probs, i_logits
+
+
+class EDPFTrainer:
+    """Train EDPF-BDR on ``embodied_envs/DeckSwarm-v0``.
+
+    Args:
+        cfg: hyperparameters (see :class:`EDPFConfig`).
+        seed: seeds the env's decks, torch and the minibatch shuffles.
+        log_dir: run folder: ``config.json``, ``progress.csv``, TensorBoard events, checkpoints.
+    """
+
+    def __init__(self, cfg: EDPFConfig, seed: int = 0, log_dir: str | Path = "logs/edpf_bdr",
+                 progress: bool = True, tensorboard: bool = True) -> None:  # fmt: skip
+        cfg.validate()
+        self.cfg, self.seed, self.progress = cfg, int(seed), progress
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(self.seed)
+        env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
+        self.env = DeckSwarmTorchEnv(num_envs=cfg.num_envs, seed=self.seed, **env_kwargs)
+        core = self.env.core
+        self.n_agents = core.num_agents
+        side = 2 * core.cfg.view_radius + 1
+        self.view_shape = (cfg.frame_stack, NUM_CHANNELS, side, side)
+        self.agent = EDPFAgent(cfg, self.n_agents, self.view_shape, core.state_dim)
+        self.regulator = DiversityRegulator(cfg.D_target, cfg.tau, cfg.eps, cfg.diversity_control)
+        self.loss = EDPFLoss(self.agent.shared, self.agent.critic, self.agent.indep, self.regulator, cfg)
+        self.optim = torch.optim.Adam(self.agent.parameters(), lr=cfg.learning_rate)
+        self.gen = torch.Generator().manual_seed(self.seed + 1)
+        self.iteration = 0
+        self.frames = 0
+        self._carry = None
+        self._tb = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.log_dir / "tb"))
+        (self.log_dir / "config.json").write_text(
+            json.dumps({"algo": "edpf_bdr", "seed": seed, **asdict(cfg)}, indent=2, default=str)
+        )
+
+    # ------------------------------------------------------------------ λ
+    @property
+    def lam(self) -> float:
+        """λ for the next rollout, capped at ``lambda_max``."""
+        return min(self.regulator.lam, self.cfg.lambda_max)
+
+    # ------------------------------------------------------------------ collection
+    def collect(self) -> TensorDict:
+        """``rollout_len`` steps of every deck; returns a ``(B, T)`` tensordict of samples."""
+        env, cfg, lam = self.env, self.cfg, self.lam
+        td = self._carry if self._carry is not None else env.reset()
+        steps = []
+        for _ in range(cfg.rollout_len):
+            obs = td[GROUP]
+            view, proprio, mask = obs["observation", "view"], obs["observation", "proprio"], obs["action_mask"]
+            action, logp, _, _ = self.agent.act(view, proprio, mask, lam, generator=self.gen)
+            td.set((GROUP, "action"), action)
+            stepped, td = env.step_and_maybe_reset(td)
+            nxt = stepped["next"]
+            steps.append(
+                TensorDict(
+                    {
+                        "view": view, "proprio": proprio, "mask": mask, "action": action,
+                        "old_logp": logp, "state": stepped["state"],
+                        "next_state": nxt["state"],
+                        "next_view": nxt[GROUP, "observation", "view"],
+                        "next_proprio": nxt[GROUP, "observation", "proprio"],
+                        "reward": nxt[GROUP, "reward"].squeeze(-1),
+                        "done": nxt["done"].squeeze(-1),
+                        "terminated": nxt["terminated"].squeeze(-1),
+                        "success_rate": nxt["episode", "success_rate"],
+                        "collisions": nxt["episode", "collisions_agent"] + nxt["episode", "collisions_obstacle"],
+                        "ep_reward": nxt["episode", "cumulative_reward_mean"],
+                    },
+                    batch_size=[env.num_envs],
+                )  # fmt: skip
+            )
+        self._carry = td
+        batch = torch.stack(steps, dim=1)  # (B, T)
+        batch["lam"] = torch.full(batch.batch_size, lam)
+        self.frames += env.num_envs * cfg.rollout_len
+        return batch
+
+    @torch.no_grad()
+    def advantages(self, batch: TensorDict) -> None:
+        """Team GAE on V_shared(s) and per-agent GAE on V_indep, written into ``batch``."""
+        cfg = self.cfg
+        b, t = batch.batch_size
+        v_team = self.agent.critic(batch["state"])
+        v_team_next = self.agent.critic(batch["next_state"])
+        team_reward = batch["reward"].sum(-1)
+        done, term = batch["done"], batch["terminated"]
+        adv, ret = generalized_advantage_estimate(
+            cfg.gamma, cfg.gae_lambda, v_team.unsqueeze(-1), v_team_next.unsqueeze(-1),
+            team_reward.unsqueeze(-1), done.unsqueeze(-1), term.unsqueeze(-1), time_dim=1,
+        )  # fmt: skip
+        batch["adv_team"], batch["ret_team"] = adv.squeeze(-1), ret.squeeze(-1)
+        flat = lambda x: x.reshape(b * t, *x.shape[2:])  # noqa: E731
+        _, v_ind = self.agent.indep(flat(batch["view"]), flat(batch["proprio"]))
+        _, v_ind_next = self.agent.indep(flat(batch["next_view"]), flat(batch["next_proprio"]))
+        n = v_ind.shape[-1]
+        per_agent = lambda x: x.reshape(b, t, n).transpose(1, 2).unsqueeze(-1)  # (B, N, T, 1)  # noqa: E731
+        d = done.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
+        tm = term.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
+        adv_i, ret_i = generalized_advantage_estimate(
+            cfg.gamma, cfg.gae_lambda, per_agent(v_ind), per_agent(v_ind_next),
+            batch["reward"].transpose(1, 2).unsqueeze(-1), d, tm, time_dim=2,
+        )  # fmt: skip
+        batch["adv_ind"] = adv_i.squeeze(-1).transpose(1, 2)
+        batch["ret_ind"] = ret_i.squeeze(-1).transpose(1, 2)
+
+    def update(self, batch: TensorDict) -> dict[str, float]:
+        """``n_epochs`` of minibatch updates; returns the mean of every logged loss term."""
+        cfg = self.cfg
+        flat = batch.reshape(-1)
+        keys = ("view", "proprio", "mask", "action", "old_logp", "lam", "state", "adv_team",
+                "ret_team", "adv_ind", "ret_ind")  # fmt: skip
+        flat = flat.select(*keys)
+        old_probs = None
+        logs: dict[str, list[float]] = {}
+        n = flat.batch_size[0]
+        mb = min(cfg.minibatch_size, n)
+        for _ in range(cfg.n_epochs):
+            perm = torch.randperm(n, generator=self.gen)
+            for start in range(0, n - mb + 1, mb):
+                sample = flat[perm[start : start + mb]].clone()
+                for k in ("adv_team", "adv_ind"):
+                    a = sample[k]
+                    sample[k] = (a - a.mean()) / (a.std() + 1e-8)
+                out = self.loss(sample)
+                total = out["loss_share"] + out["loss_indep"]
+                self.optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.agent.parameters(), cfg.max_grad_norm)
+                self.optim.step()
+                self.regulator.update(float(out["d_batch"]))
+                for k, v in out.items():
+                    logs.setdefault(k, []).append(float(v.detach()))
+        # KL between π_final before and after this update, on a slice of the batch
+        with torch.no_grad():
+            probe = flat[: min(n, 1024)]
+            lam = probe["lam"].unsqueeze(-1).unsqueeze(-1)
+            s = self.agent.shared(probe["view"], probe["proprio"])
+            i_logits, _ = self.agent.indep(probe["view"], probe["proprio"])
+            new_p = fuse(s, i_logits, lam, probe["mask"])
+            new_logp = log_prob(new_p, probe["action"])
+            # sample-based KL(old || new) estimator (Schulman's k3), non-negative
+            ratio = torch.exp(new_logp - probe["old_logp"])
+            kl = ((ratio - 1) - torch.log(ratio)).mean()
+            old_probs = masked_probs(i_logits[:16], probe["mask"][:16])
+        out = {k: float(np.mean(v)) for k, v in logs.items()}
+        out["kl_final"] = float(kl)
+        if self.cfg.w2 == "exact" or self.iteration % 10 == 0:
+            out["d_exact_w2"] = pairwise_exact_w2(
+                self.agent.indep.evaluate_all_on(probe["view"][:16, 0], probe["proprio"][:16, 0])
+                .softmax(-1).detach().numpy()
+            )
+        del old_probs
+        return out
+
+    # ------------------------------------------------------------------ loop
+    def train(self, n_timesteps: int | None = None) -> dict[str, float]:
+        """Train until ``n_timesteps`` frames (default ``cfg.n_timesteps``); returns last metrics."""
+        from tqdm import tqdm
+
+        total = int(n_timesteps or self.cfg.n_timesteps)
+        last: dict[str, float] = {}
+        bar = tqdm(total=total, initial=min(self.frames, total), unit="frame", disable=not self.progress,
+                   desc="edpf_bdr", dynamic_ncols=True)  # fmt: skip
+        t0 = time.perf_counter()
+        while self.frames < total:
+            lam_used = self.lam
+            batch = self.collect()
+            self.advantages(batch)
+            losses = self.update(batch)
+            self.iteration += 1
+            done = batch["done"]
+            finished = lambda k: float(torch.nanmean(batch[k][done]).item()) if done.any() else math.nan  # noqa: E731
+            last = {
+                "iteration": self.iteration,
+                "frames": self.frames,
+                "time_s": time.perf_counter() - t0,
+                "success_rate": finished("success_rate"),
+                "reward": finished("ep_reward"),
+                "collisions": finished("collisions"),
+                "D_current": self.regulator.d_current,
+                "lambda": lam_used,
+                **losses,
+            }
+            self._log(last)
+            bar.update(self.env.num_envs * self.cfg.rollout_len)
+            bar.set_postfix({k: f"{last[k]:.3g}" for k in LOG_KEYS if last.get(k) is not None})
+            if self.iteration % self.cfg.checkpoint_every == 0:
+                self.save()
+        bar.close()
+        self.save()
+        return last
+
+    def _log(self, row: dict[str, float]) -> None:
+        path = self.log_dir / "progress.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self._tb is not None:
+            for k, v in row.items():
+                if v is not None and not (isinstance(v, float) and math.isnan(v)):
+                    self._tb.add_scalar(f"edpf_bdr/{k}", v, self.frames)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        core = self.env.core
+        return {
+            "agent": self.agent.state_dict(),
+            "optim": self.optim.state_dict(),
+            "regulator": self.regulator.state_dict(),
+            "iteration": self.iteration,
+            "frames": self.frames,
+            "core": {k: v.copy() for k, v in vars(core).items() if isinstance(v, np.ndarray)},
+            "carry": self._carry,
+            "gen": self.gen.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "cfg": asdict(self.cfg),
+            "seed": self.seed,
+            "n_agents": self.n_agents,
+            "view_shape": self.view_shape,
+            "state_dim": core.state_dim,
+        }
+
+    def save(self, path: str | Path | None = None) -> Path:
+        """Write the checkpoint (default ``<log_dir>/checkpoint.pt``)."""
+        path = Path(path) if path else self.log_dir / CHECKPOINT
+        torch.save(self.state_dict(), path)
+        return path
+
+    def load(self, path: str | Path) -> None:
+        """Restore a checkpoint written by :meth:`save` into this trainer (same config)."""
+        ckpt = torch.load(path, weights_only=False)
+        self.agent.load_state_dict(ckpt["agent"])
+        self.optim.load_state_dict(ckpt["optim"])
+        self.regulator.load_state_dict(ckpt["regulator"])
+        self.iteration, self.frames = ckpt["iteration"], ckpt["frames"]
+        core = self.env.core
+        for k, v in ckpt["core"].items():
+            getattr(core, k)[...] = v
+        core._seeded = True
+        self.env._started = True
+        self._carry = ckpt["carry"]
+        self.gen.set_state(ckpt["gen"])
+        torch.set_rng_state(ckpt["torch_rng"])
