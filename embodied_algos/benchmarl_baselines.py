@@ -358,7 +358,9 @@ def read_run_config(run_dir: str | Path) -> dict[str, Any]:
     """The ``config.json`` that :func:`train_baseline` wrote into ``run_dir``."""
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"{path} not found: {run_dir} is not a BenchMARL baseline run folder")
+        raise FileNotFoundError(
+            f"{path} not found: {run_dir} is not a BenchMARL baseline run folder"
+        )
     return json.loads(path.read_text())
 
 
@@ -380,7 +382,9 @@ def find_checkpoint(run_dir: str | Path) -> Path:
         path = run_dir / cfg["checkpoint"]
         if path.is_file():
             return path
-    found = sorted((run_dir / cfg["benchmarl_folder"]).glob("checkpoints/checkpoint_*.pt"), key=_ckpt_frames)
+    found = sorted(
+        (run_dir / cfg["benchmarl_folder"]).glob("checkpoints/checkpoint_*.pt"), key=_ckpt_frames
+    )
     if not found:
         raise FileNotFoundError(
             f"no BenchMARL checkpoint under {run_dir / cfg['benchmarl_folder'] / 'checkpoints'} "
@@ -409,7 +413,9 @@ class BenchMARLDeckPolicy:
         self.module = module
         self.algo = algo
         self.obs_dim = int(obs_dim)
-        self.exploration_type = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+        self.exploration_type = (
+            ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+        )
 
     def _flat_observation(self, group: TensorDictBase) -> torch.Tensor:
         if "observation_flat" in group.keys():
@@ -436,8 +442,12 @@ class BenchMARLDeckPolicy:
         group = td[GROUP]
         flat = self._flat_observation(group)
         inp = TensorDict(
-            {GROUP: TensorDict({"observation_flat": flat, "action_mask": group["action_mask"]},
-                               batch_size=group.batch_size)},  # fmt: skip
+            {
+                GROUP: TensorDict(
+                    {"observation_flat": flat, "action_mask": group["action_mask"]},
+                    batch_size=group.batch_size,
+                )
+            },  # fmt: skip
             batch_size=td.batch_size,
         )
         with set_exploration_type(self.exploration_type):
