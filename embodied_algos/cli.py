@@ -4,8 +4,15 @@ Subcommands (flags follow rl_zoo3's spelling)::
 
     embodied rollout --env embodied_envs/DeckSwarm-v0 [--env-kwargs k:v ...] [--episodes K]
                      [--policy random|heuristic] [--seed S] [--video PATH] [--json PATH]
+    embodied train --algo edpf_bdr|mappo|qmix|ippo --env embodied_envs/DeckSwarm-v0
+                   [--conf-file zoo_configs/edpf_bdr.yml] [-n FRAMES] [--seed S]
+                   [--log-folder logs] [--env-kwargs k:v ...] [-params k:v ...] [--resume RUN_DIR]
+    embodied eval --algo ALGO --env ID --folder RUN_DIR [--n-episodes K] [--seed S] [--json PATH]
+    embodied export --folder RUN_DIR [--out PATH]
 
 ``rollout`` runs a scripted or random policy, prints the episode metrics and writes a GIF/MP4.
+``train`` writes a run folder ``<log-folder>/<algo>/<EnvName>_<k>``; ``eval`` reports success rate,
+reward and collisions with 95 % confidence intervals and writes them to ``<run>/eval.json``.
 """
 
 from __future__ import annotations
@@ -23,6 +30,9 @@ import numpy as np
 from embodied_envs.registration import DECK_ENV_ID
 
 POLICIES = ("random", "heuristic")
+DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
+#: the zoo configs next to the package (an editable install or a source checkout)
+ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
 
 
 def parse_kv_pairs(pairs: Sequence[str] | None, flag: str = "--env-kwargs") -> dict[str, Any]:
@@ -57,7 +67,147 @@ def _build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--json", default=None, help="also write the metrics to this JSON file")
     ro.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     ro.set_defaults(func=cmd_rollout)
+
+    tr = sub.add_parser("train", help="train an agent (EDPF-BDR or a BenchMARL baseline)")
+    tr.add_argument("--algo", required=True, choices=DECK_ALGOS)
+    tr.add_argument("--env", default=DECK_ENV_ID)
+    tr.add_argument("--conf-file", default=None, help="zoo-style YAML (default zoo_configs/<algo>.yml)")
+    tr.add_argument("-n", "--n-timesteps", type=int, default=None, help="training frames")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("-f", "--log-folder", default="logs")
+    tr.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+    tr.add_argument("-params", "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE")
+    tr.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run folder")
+    tr.add_argument("--no-progress", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluate a trained run folder")
+    ev.add_argument("--algo", required=True, choices=DECK_ALGOS)
+    ev.add_argument("--env", default=DECK_ENV_ID)
+    ev.add_argument("--folder", required=True, help="the run folder written by 'embodied train'")
+    ev.add_argument("--n-episodes", type=int, default=20)
+    ev.add_argument("--seed", type=int, default=10_000)
+    ev.add_argument("--stochastic", action="store_true", help="sample actions instead of argmax")
+    ev.add_argument("--json", default=None, help="output JSON (default <folder>/eval.json)")
+    ev.set_defaults(func=cmd_eval)
+
+    ex = sub.add_parser("export", help="export an EDPF-BDR run for decentralised execution")
+    ex.add_argument("--folder", required=True)
+    ex.add_argument("--out", default=None, help="default <folder>/decentralised_policies.pt")
+    ex.set_defaults(func=cmd_export)
     return parser
+
+
+def _check_deck_env(env_id: str) -> None:
+    if env_id != DECK_ENV_ID:
+        raise SystemExit(f"--algo for the deck needs --env {DECK_ENV_ID}, got {env_id!r}")
+
+
+def next_run_dir(log_folder: str | Path, algo: str, env_id: str) -> Path:
+    """rl_zoo3's layout: ``<log_folder>/<algo>/<EnvName>_<k>`` with the next free k."""
+    base = Path(log_folder) / algo
+    name = env_id.split("/")[-1]
+    k = 1
+    while (base / f"{name}_{k}").exists():
+        k += 1
+    return base / f"{name}_{k}"
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """``embodied train``: EDPF-BDR on our trainer, baselines on BenchMARL's own Experiment."""
+    _check_deck_env(args.env)
+    env_kwargs = parse_kv_pairs(args.env_kwargs)
+    params = parse_kv_pairs(args.hyperparams, flag="-params")
+    if args.algo == "edpf_bdr":
+        from embodied_algos.edpf_bdr.config import build_config
+        from embodied_algos.edpf_bdr.trainer import EDPFTrainer
+
+        if args.resume:
+            trainer = EDPFTrainer.from_run(args.resume, progress=not args.no_progress)
+            run_dir = Path(args.resume)
+            total = args.n_timesteps or trainer.cfg.n_timesteps
+        else:
+            conf = args.conf_file or _default_conf("edpf_bdr")
+            cfg = build_config(conf, args.env, params, env_kwargs, args.n_timesteps)
+            run_dir = next_run_dir(args.log_folder, args.algo, args.env)
+            trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=run_dir, progress=not args.no_progress)
+            total = cfg.n_timesteps
+        last = trainer.train(total)
+        print(f"run: {run_dir}  frames: {trainer.frames}  last: " +
+              ", ".join(f"{k}={last.get(k)}" for k in ("success_rate", "reward", "collisions", "D_current", "lambda")))  # fmt: skip
+        return 0
+    from embodied_algos.benchmarl_baselines import train_baseline
+
+    if args.resume:
+        raise SystemExit("--resume is only supported for --algo edpf_bdr")
+    conf_values = _baseline_conf(args.conf_file, args.algo, args.env)
+    env_kwargs = {**conf_values.pop("env_kwargs", {}), **env_kwargs}
+    n = args.n_timesteps or conf_values.pop("n_timesteps", 500_000)
+    conf_values.pop("n_timesteps", None)
+    run_dir = next_run_dir(args.log_folder, args.algo, args.env)
+    train_baseline(args.algo, env_kwargs, n_timesteps=n, seed=args.seed, log_dir=run_dir,
+                   hyperparams={**conf_values, **params}, progress=not args.no_progress)  # fmt: skip
+    print(f"run: {run_dir}")
+    return 0
+
+
+def _default_conf(algo: str) -> Path | None:
+    path = ZOO_CONFIGS / f"{algo}.yml"
+    return path if path.is_file() else None
+
+
+def _baseline_conf(conf_file: str | None, algo: str, env_id: str) -> dict[str, Any]:
+    """The ``<algo>`` entry of the baselines' YAML section for ``env_id`` (may be empty)."""
+    from embodied_algos.edpf_bdr.config import ConfigError, load_zoo_yaml
+
+    path = conf_file or _default_conf("benchmarl")
+    if path is None:
+        return {}
+    section = load_zoo_yaml(path, env_id)
+    values = dict(section.get(algo) or {})
+    unknown = [k for k in section if k not in ("mappo", "qmix", "ippo", "env_kwargs", "n_timesteps")]
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {unknown}; allowed: mappo, qmix, ippo, env_kwargs, n_timesteps")
+    for k in ("env_kwargs", "n_timesteps"):
+        if k in section:
+            values.setdefault(k, section[k])
+    return values
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """``embodied eval``: episodes with confidence intervals, printed and written to JSON."""
+    from embodied_algos.evaluation import evaluate_deck
+
+    _check_deck_env(args.env)
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise SystemExit(f"--folder {folder} does not exist")
+    if args.algo == "edpf_bdr":
+        from embodied_algos.edpf_bdr.trainer import load_run_policy
+
+        policy, env_kwargs = load_run_policy(folder, greedy=not args.stochastic, seed=args.seed)
+    else:
+        from embodied_algos.benchmarl_baselines import load_baseline_policy, make_eval_env_kwargs
+
+        policy = load_baseline_policy(folder, deterministic=not args.stochastic)
+        env_kwargs = make_eval_env_kwargs(folder)
+    out = Path(args.json) if args.json else folder / "eval.json"
+    result = evaluate_deck(policy, env_kwargs, n_episodes=args.n_episodes, seed=args.seed,
+                           algo=args.algo, out=out)  # fmt: skip
+    for name in ("success_rate", "cumulative_reward_mean", "collisions"):
+        m = result["metrics"][name]
+        print(f"{name:>24}: {m['mean']:.3f}  (95% CI {m['ci95_low']:.3f} .. {m['ci95_high']:.3f}, n={m['n']})")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``embodied export``: one decentralised policy per robot from an EDPF-BDR run."""
+    from embodied_algos.edpf_bdr.export import export_run
+
+    out = export_run(args.folder, args.out)
+    print(f"wrote {out}")
+    return 0
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
@@ -104,12 +254,13 @@ def _fmt(v: Any) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``embodied`` console script."""
+    from embodied_algos.edpf_bdr.config import ConfigError
     from embodied_envs.deck import DeckConfigError, MapError
 
     args = _build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (DeckConfigError, MapError) as err:
+    except (DeckConfigError, MapError, ConfigError, FileNotFoundError) as err:
         # configuration mistakes (unknown kwarg, bad value) end with their message, not a trace
         print(f"embodied {args.command}: error: {err}", file=sys.stderr)
         return 2

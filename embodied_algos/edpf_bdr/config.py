@@ -145,9 +145,14 @@ def build_config(
 ) -> EDPFConfig:
     """YAML section, then ``-params`` overrides, then ``--env-kwargs``, then ``-n``."""
     values = load_zoo_yaml(conf_file, env_id) if conf_file else {}
-    where = str(conf_file) if conf_file else "-params"
+    allowed = EDPFConfig.keys()
     for k, v in (hyperparams or {}).items():
+        if k not in allowed:
+            close = difflib.get_close_matches(k, allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"-params: unknown key {k!r}{hint}; allowed: {', '.join(allowed)}")
         values[k] = v
+    where = str(conf_file) if conf_file else "-params"
     if env_kwargs:
         values.setdefault("env_kwargs", {})
         values["env_kwargs"] = {**values["env_kwargs"], **env_kwargs}

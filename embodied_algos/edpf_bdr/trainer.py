@@ -37,6 +37,15 @@ CHECKPOINT = "checkpoint.pt"
 LOG_KEYS = ("success_rate", "reward", "collisions", "D_current", "lambda")
 
 
+def finished_episode_means(batch: TensorDict) -> dict[str, float]:
+    """Mean success rate, reward and collisions of the episodes that ended in ``batch``."""
+    done = batch["done"]
+    out = {}
+    for name, key in (("success_rate", "success_rate"), ("reward", "ep_reward"), ("collisions", "collisions")):
+        out[name] = float(torch.nanmean(batch[key][done]).item()) if done.any() else math.nan
+    return out
+
+
 class EDPFAgent(torch.nn.Module):
     """The three networks and λ: what acts, what is saved, what is exported."""
 
@@ -239,15 +248,11 @@ class EDPFTrainer:
             self.advantages(batch)
             losses = self.update(batch)
             self.iteration += 1
-            done = batch["done"]
-            finished = lambda k: float(torch.nanmean(batch[k][done]).item()) if done.any() else math.nan  # noqa: E731
             last = {
                 "iteration": self.iteration,
                 "frames": self.frames,
                 "time_s": time.perf_counter() - t0,
-                "success_rate": finished("success_rate"),
-                "reward": finished("ep_reward"),
-                "collisions": finished("collisions"),
+                **finished_episode_means(batch),
                 "D_current": self.regulator.d_current,
                 "lambda": lam_used,
                 **losses,
@@ -300,6 +305,21 @@ class EDPFTrainer:
         torch.save(self.state_dict(), path)
         return path
 
+    @classmethod
+    def from_run(cls, run_dir: str | Path, progress: bool = True) -> EDPFTrainer:
+        """Rebuild the trainer of ``run_dir`` from its ``config.json`` and resume its checkpoint."""
+        run_dir = Path(run_dir)
+        ckpt = run_dir / CHECKPOINT
+        if not ckpt.is_file():
+            raise FileNotFoundError(f"{run_dir} has no {CHECKPOINT} to resume from")
+        saved = json.loads((run_dir / "config.json").read_text())
+        seed = saved.pop("seed")
+        saved.pop("algo", None)
+        trainer = cls(EDPFConfig.from_dict(saved, where=str(run_dir / "config.json")), seed=seed,
+                      log_dir=run_dir, progress=progress)  # fmt: skip
+        trainer.load(ckpt)
+        return trainer
+
     def load(self, path: str | Path) -> None:
         """Restore a checkpoint written by :meth:`save` into this trainer (same config)."""
         ckpt = torch.load(path, weights_only=False)
@@ -315,3 +335,50 @@ class EDPFTrainer:
         self._carry = ckpt["carry"]
         self.gen.set_state(ckpt["gen"])
         torch.set_rng_state(ckpt["torch_rng"])
+        self._truncate_log(self.iteration)
+
+    def _truncate_log(self, iteration: int) -> None:
+        """Drop ``progress.csv`` rows written after the checkpoint (they will be redone)."""
+        path = self.log_dir / "progress.csv"
+        if not path.exists():
+            return
+        with path.open() as f:
+            rows = list(csv.reader(f))
+        kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= iteration]
+        with path.open("w", newline="") as f:
+            csv.writer(f).writerows(kept)
+
+
+def load_run_agent(run_dir: str | Path) -> tuple[EDPFAgent, EDPFConfig, float, dict[str, Any]]:
+    """The trained networks of a run folder, its config, its last λ and the env kwargs it used."""
+    run_dir = Path(run_dir)
+    path = run_dir / CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} has no {CHECKPOINT}; is it an 'embodied train --algo edpf_bdr' run?")
+    ckpt = torch.load(path, weights_only=False)
+    for key in ("agent", "cfg", "n_agents", "view_shape", "state_dim", "regulator"):
+        if key not in ckpt:
+            raise ValueError(f"{path} is not an EDPF-BDR checkpoint (missing {key!r})")
+    cfg = EDPFConfig.from_dict(ckpt["cfg"], where=str(path))
+    agent = EDPFAgent(cfg, ckpt["n_agents"], tuple(ckpt["view_shape"]), ckpt["state_dim"])
+    agent.load_state_dict(ckpt["agent"])
+    agent.eval()
+    reg = DiversityRegulator(cfg.D_target, cfg.tau, cfg.eps, cfg.diversity_control)
+    reg.load_state_dict(ckpt["regulator"])
+    lam = min(reg.lam, cfg.lambda_max)
+    env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
+    return agent, cfg, lam, env_kwargs
+
+
+def load_run_policy(run_dir: str | Path, greedy: bool = True, seed: int = 0):
+    """A deck policy (tensordict -> ``(B, N)`` actions) of the run's π_final, and its env kwargs."""
+    agent, _, lam, env_kwargs = load_run_agent(run_dir)
+    gen = torch.Generator().manual_seed(seed)
+
+    def policy(td: TensorDict) -> torch.Tensor:
+        obs = td[GROUP]
+        action, _, _, _ = agent.act(obs["observation", "view"], obs["observation", "proprio"],
+                                    obs["action_mask"], lam, greedy=greedy, generator=gen)  # fmt: skip
+        return action
+
+    return policy, env_kwargs

@@ -1,0 +1,233 @@
+"""EDPF-BDR building blocks against hand computations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from embodied_algos.edpf_bdr.config import ConfigError, EDPFConfig, build_config
+from embodied_algos.edpf_bdr.diversity import (
+    DiversityRegulator,
+    exact_categorical_w2,
+    pairwise_logit_w2,
+)
+from embodied_algos.edpf_bdr.export import DecentralisedPolicy, agent_slice_state_dict
+from embodied_algos.edpf_bdr.fusion import entropy, fuse, invalid_mass, log_prob, masked_probs
+from embodied_algos.edpf_bdr.loss import EDPFLoss, clipped_policy_loss
+from embodied_algos.edpf_bdr.networks import CentralCritic, IndividualPolicies, SharedActor
+
+VIEW = (4, 9, 7, 7)
+
+
+# ----------------------------------------------------------------------------- W2
+def test_logit_w2_hand_cases():
+    # two agents, one observation: centred logits [1, -1] and [-1, 1] -> distance sqrt(8)
+    logits = torch.tensor([[[1.0, -1.0], [-1.0, 1.0]]])
+    assert pairwise_logit_w2(logits).item() == pytest.approx(math.sqrt(8), rel=1e-6)
+    # a constant shift of one agent's logits is the same policy: distance 0
+    logits = torch.tensor([[[0.3, 1.2, -0.5], [5.3, 6.2, 4.5]]])
+    assert pairwise_logit_w2(logits).item() == pytest.approx(0.0, abs=1e-5)
+    # three agents: mean of the three pairwise distances, averaged over observations
+    z = torch.tensor([[[0.0, 0.0], [1.0, -1.0], [2.0, -2.0]]])
+    expected = (math.sqrt(2) + math.sqrt(8) + math.sqrt(2)) / 3
+    assert pairwise_logit_w2(torch.cat([z, z])).item() == pytest.approx(expected, rel=1e-6)
+    assert pairwise_logit_w2(torch.zeros(3, 1, 8)).item() == 0.0
+
+
+def test_exact_w2_hand_cases():
+    onehot = np.eye(8)
+    wait, up, down, load = onehot[0], onehot[1], onehot[2], onehot[5]
+    assert exact_categorical_w2(wait, up) == pytest.approx(1.0)
+    assert exact_categorical_w2(up, down) == pytest.approx(2.0)
+    assert exact_categorical_w2(up, load) == pytest.approx(math.sqrt(2))
+    assert exact_categorical_w2(up, up) == pytest.approx(0.0, abs=1e-9)
+    # half the mass moves from up to down (cost 4): W2 = sqrt(0.5 * 4)
+    half = 0.5 * up + 0.5 * down
+    assert exact_categorical_w2(up, half) == pytest.approx(math.sqrt(2.0))
+
+
+def test_logit_w2_has_gradients():
+    logits = torch.randn(5, 3, 8, requires_grad=True)
+    pairwise_logit_w2(logits).backward()
+    assert logits.grad is not None and torch.isfinite(logits.grad).all()
+
+
+# ----------------------------------------------------------------------------- λ and EMA
+def test_regulator_ema_and_lambda():
+    reg = DiversityRegulator(d_target=2.0, tau=0.5, eps=1e-3)
+    assert reg.lam == pytest.approx(2.0 / 1e-3)  # nothing measured: as homogeneous as it gets
+    assert reg.update(1.0) == 1.0  # first measurement initialises the EMA
+    assert reg.update(3.0) == pytest.approx(0.5 * 1.0 + 0.5 * 3.0)
+    assert reg.lam == pytest.approx(2.0 / (2.0 + 1e-3))
+    reg.update(10.0)  # too diverse -> λ shrinks below 1
+    assert reg.lam < 1.0
+    assert reg.loss(torch.tensor(10.0)).item() == pytest.approx((0.5 * 6.0 + 0.5 * 10.0 - 2.0) ** 2)
+
+
+def test_regulator_modes():
+    assert DiversityRegulator(0.0).lam == 0.0
+    free = DiversityRegulator(2.0, mode="unconstrained")
+    free.update(7.0)
+    assert free.lam == 1.0 and free.loss(torch.tensor(7.0)).item() == 0.0
+    with pytest.raises(ValueError, match="diversity_control"):
+        DiversityRegulator(1.0, mode="free")
+
+
+# ----------------------------------------------------------------------------- fusion
+def test_fusion_normalises_and_respects_masks():
+    s = torch.tensor([[2.0, 0.0, 1.0, -1.0]])
+    i = torch.tensor([[-1.0, 3.0, 0.0, 5.0]])
+    mask = torch.tensor([[True, True, True, False]])
+    for lam in (0.0, 0.5, 2.0, 100.0):
+        p = fuse(s, i, lam, mask)
+        assert p.sum().item() == pytest.approx(1.0, abs=1e-6)
+        assert p[0, 3].item() == 0.0
+    ps = torch.softmax(torch.tensor([2.0, 0.0, 1.0]), 0)
+    pi = torch.softmax(torch.tensor([-1.0, 3.0, 0.0]), 0)
+    expected = (ps + 2.0 * pi) / 3.0
+    assert torch.allclose(fuse(s, i, 2.0, mask)[0, :3], expected, atol=1e-6)
+    assert torch.allclose(fuse(s, i, 0.0, mask), masked_probs(s, mask))
+    assert invalid_mass(i, mask).item() == pytest.approx(torch.softmax(i, -1)[0, 3].item())
+
+
+# ----------------------------------------------------------------------------- networks
+def test_batched_individual_networks_equal_per_agent_calls():
+    torch.manual_seed(0)
+    n = 3
+    net = IndividualPolicies(n, VIEW, 16, 8)
+    view, proprio = torch.rand(5, n, *VIEW), torch.rand(5, n, 16)
+    logits, value = net(view, proprio)
+    for i in range(n):
+        one = IndividualPolicies(1, VIEW, 16, 8)
+        one.load_state_dict(agent_slice_state_dict(net, i))
+        li, vi = one(view[:, i : i + 1], proprio[:, i : i + 1])
+        assert torch.allclose(li[:, 0], logits[:, i], atol=1e-5)
+        assert torch.allclose(vi[:, 0], value[:, i], atol=1e-5)
+    # the agents really have different parameters
+    assert not torch.allclose(logits[:, 0], logits[:, 1])
+
+
+def test_evaluate_all_on_same_observations():
+    net = IndividualPolicies(2, VIEW, 16, 8)
+    view, proprio = torch.rand(4, *VIEW), torch.rand(4, 16)
+    all_logits = net.evaluate_all_on(view, proprio)
+    direct, _ = net(torch.stack([view, view], 1), torch.stack([proprio, proprio], 1))
+    assert torch.allclose(all_logits, direct)
+
+
+def test_decentralised_policy_matches_the_swarm():
+    torch.manual_seed(1)
+    n = 2
+    shared, indep = SharedActor(VIEW, 16, 8), IndividualPolicies(n, VIEW, 16, 8)
+    view, proprio = torch.rand(6, n, *VIEW), torch.rand(6, n, 16)
+    mask = torch.rand(6, n, 8) > 0.3
+    mask[..., 0] = True
+    full = fuse(shared(view, proprio), indep(view, proprio)[0], 1.7, mask)
+    for i in range(n):
+        one = IndividualPolicies(1, VIEW, 16, 8)
+        one.load_state_dict(agent_slice_state_dict(indep, i))
+        pol = DecentralisedPolicy(shared, one, 1.7, i)
+        assert torch.allclose(pol.probs(view[:, i], proprio[:, i], mask[:, i]), full[:, i], atol=1e-5)
+
+
+# ----------------------------------------------------------------------------- loss
+def _batch(m: int, n: int) -> dict:
+    g = torch.Generator().manual_seed(0)
+    mask = torch.rand(m, n, 8, generator=g) > 0.3
+    mask[..., 0] = True
+    action = torch.zeros(m, n, dtype=torch.long)  # always valid
+    return {
+        "view": torch.rand(m, n, *VIEW, generator=g), "proprio": torch.rand(m, n, 16, generator=g),
+        "mask": mask, "action": action, "old_logp": torch.log(torch.full((m, n), 0.2)),
+        "lam": torch.full((m,), 1.5), "state": torch.rand(m, 20, generator=g),
+        "adv_team": torch.randn(m, generator=g), "ret_team": torch.randn(m, generator=g),
+        "adv_ind": torch.randn(m, n, generator=g), "ret_ind": torch.randn(m, n, generator=g),
+    }  # fmt: skip
+
+
+def test_loss_terms_match_a_reference_computation():
+    from tensordict import TensorDict
+
+    torch.manual_seed(2)
+    m, n = 6, 3
+    cfg = EDPFConfig(beta_p=1.0, beta_v=0.5, beta_i=0.1, beta_e=0.01, beta_d=0.3, D_target=2.0,
+                     diversity_batch=m * n)  # fmt: skip
+    shared, critic, indep = SharedActor(VIEW, 16, 8), CentralCritic(20), IndividualPolicies(n, VIEW, 16, 8)
+    reg = DiversityRegulator(2.0, tau=0.25)
+    reg.update(1.0)
+    loss = EDPFLoss(shared, critic, indep, reg, cfg)
+    b = _batch(m, n)
+    out = loss(TensorDict(b, batch_size=[m]))
+
+    # reference, written out term by term
+    s_logits = shared(b["view"], b["proprio"])
+    i_logits, v_ind = indep(b["view"], b["proprio"])
+    lam, mask, a = 1.5, b["mask"], b["action"]
+    p_final = (masked_probs(s_logits, mask) + lam * masked_probs(i_logits, mask)) / (1 + lam)
+    logp = torch.log(p_final.gather(-1, a.unsqueeze(-1)).squeeze(-1))
+    ratio = torch.exp(logp - b["old_logp"])
+    adv_t = b["adv_team"].unsqueeze(-1).expand(m, n)
+
+    def surrogate(adv):
+        return -torch.min(ratio * adv, torch.clamp(ratio, 0.8, 1.2) * adv).mean()
+
+    ref_pi_s, ref_pi_i = surrogate(adv_t), surrogate(b["adv_ind"])
+    ref_v_s = ((critic(b["state"]) - b["ret_team"]) ** 2).mean()
+    ref_v_i = ((v_ind - b["ret_ind"]) ** 2).mean()
+    ref_valid_s = (torch.softmax(s_logits, -1) * ~mask).sum(-1).mean()
+    ref_h_s = entropy(masked_probs(s_logits, mask)).mean()
+    for key, ref in (("loss_pi_shared", ref_pi_s), ("loss_pi_indep", ref_pi_i), ("loss_v_shared", ref_v_s),
+                     ("loss_v_indep", ref_v_i), ("invalid_mass_shared", ref_valid_s),
+                     ("entropy_shared", ref_h_s)):  # fmt: skip
+        assert out[key].item() == pytest.approx(ref.item(), rel=1e-5, abs=1e-7), key
+    d = out["d_batch"].item()
+    assert out["loss_diversity"].item() == pytest.approx((0.75 * 1.0 + 0.25 * d - 2.0) ** 2, rel=1e-5)
+    ref_share = ref_pi_s + 0.5 * ref_v_s + 0.1 * ref_valid_s - 0.01 * ref_h_s
+    assert out["loss_share"].item() == pytest.approx(ref_share.item(), rel=1e-5)
+
+
+def test_each_loss_moves_only_its_own_parameters():
+    from tensordict import TensorDict
+
+    m, n = 4, 2
+    cfg = EDPFConfig(diversity_batch=8)
+    shared, critic, indep = SharedActor(VIEW, 16, 8), CentralCritic(20), IndividualPolicies(n, VIEW, 16, 8)
+    loss = EDPFLoss(shared, critic, indep, DiversityRegulator(2.0), cfg)
+    out = loss(TensorDict(_batch(m, n), batch_size=[m]))
+    out["loss_share"].backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in indep.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in shared.parameters())
+    for p in list(shared.parameters()) + list(indep.parameters()):
+        p.grad = None
+    loss(TensorDict(_batch(m, n), batch_size=[m]))["loss_indep"].backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in shared.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in indep.parameters())
+
+
+def test_clipped_loss_clips():
+    adv = torch.ones(3)
+    old = torch.zeros(3)
+    big = torch.log(torch.full((3,), 2.0))  # ratio 2 -> clipped at 1.2
+    assert clipped_policy_loss(big, old, adv, 0.2).item() == pytest.approx(-1.2)
+    assert log_prob(torch.tensor([[0.25, 0.75]]), torch.tensor([1])).item() == pytest.approx(math.log(0.75))
+
+
+# ----------------------------------------------------------------------------- config
+def test_config_errors_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="-params: unknown key 'D_targt'.*did you mean 'D_target'"):
+        build_config(None, "embodied_envs/DeckSwarm-v0", {"D_targt": 1.0})
+    with pytest.raises(ConfigError, match="diversity_control='free'"):
+        build_config(None, "embodied_envs/DeckSwarm-v0", {"diversity_control": "free"})
+    bad = tmp_path / "bad.yml"
+    bad.write_text("default:\n  learning_rte: 0.1\n")
+    with pytest.raises(ConfigError, match="bad.yml: unknown key 'learning_rte'"):
+        build_config(bad, "embodied_envs/DeckSwarm-v0")
+    good = tmp_path / "good.yml"
+    good.write_text("default:\n  D_target: 1.0\n  env_kwargs: {num_agents: 3}\n"
+                    "embodied_envs/DeckSwarm-v0:\n  env_kwargs: {layout: small}\n")  # fmt: skip
+    cfg = build_config(good, "embodied_envs/DeckSwarm-v0", {"tau": 0.2}, {"max_cycles": 50}, 1000)
+    assert cfg.D_target == 1.0 and cfg.tau == 0.2 and cfg.n_timesteps == 1000
+    assert cfg.env_kwargs == {"num_agents": 3, "layout": "small", "max_cycles": 50}
