@@ -67,6 +67,7 @@ import yaml
 from benchmarl.algorithms import IppoConfig, MappoConfig, QmixConfig
 from benchmarl.algorithms.common import AlgorithmConfig
 from benchmarl.experiment import Experiment, ExperimentConfig
+from benchmarl.experiment.callback import Callback
 from benchmarl.models import MlpConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -257,6 +258,36 @@ def _benchmarl_tqdm(enabled: bool) -> Iterator[None]:
 
 
 # ---------------------------------------------------------------------------- training
+class IterationTimer(Callback):
+    """Records the wall-clock time and the frame count at the end of every training iteration.
+
+    ``times[i]`` is :func:`time.perf_counter` when iteration ``i``'s training ended (BenchMARL's
+    ``on_train_end``; one group, so once per iteration), ``frames[i]`` the frames collected so
+    far. :meth:`frames_per_second` gives the rate over iterations ``skip`` .. end, i.e. without the
+    first ``skip`` (warm-up) iterations.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.times: list[float] = []
+        self.frames: list[int] = []
+
+    def on_train_end(self, training_td: TensorDictBase, group: str) -> None:
+        """Stamp the end of an iteration."""
+        self.times.append(time.perf_counter())
+        self.frames.append(int(self.experiment.total_frames))
+
+    def frames_per_second(self, skip: int = 1) -> float:
+        """Frames/s over the iterations after the first ``skip`` ones."""
+        if skip < 1:
+            raise ValueError(
+                f"skip must be >= 1 (the rate is measured from an iteration's end), got {skip}"
+            )
+        if len(self.times) <= skip:
+            raise ValueError(f"{len(self.times)} iterations recorded, need more than skip={skip}")
+        return (self.frames[-1] - self.frames[skip - 1]) / (self.times[-1] - self.times[skip - 1])
+
+
 def train_baseline(
     algo: str,
     env_kwargs: dict[str, Any] | None,
@@ -265,6 +296,7 @@ def train_baseline(
     log_dir: str | Path,
     hyperparams: dict[str, Any] | None = None,
     progress: bool = True,
+    callbacks: list[Callback] | None = None,
 ) -> Path:
     """Train BenchMARL's ``algo`` (``mappo``, ``qmix`` or ``ippo``) on the deck.
 
@@ -277,6 +309,9 @@ def train_baseline(
         log_dir: the run folder; BenchMARL's ``save_folder``.
         hyperparams: overrides of the algorithm config or the ExperimentConfig, by field name.
         progress: show BenchMARL's progress bar.
+        callbacks: BenchMARL callbacks for the experiment. BenchMARL pickles them into its
+            ``config.pkl`` and unpickles them on reload, so use classes importable from a module
+            (like :class:`IterationTimer`), not ones defined in ``__main__``.
 
     Returns:
         ``log_dir`` (pass it to :func:`load_baseline_policy` / :func:`make_eval_env_kwargs`).
@@ -307,6 +342,7 @@ def train_baseline(
         critic_model_config=critic,
         seed=int(seed),
         config=exp_cfg,
+        callbacks=list(callbacks or []),
     )
     folder = Path(experiment.folder_name)
     record: dict[str, Any] = {
