@@ -17,6 +17,10 @@ import os
 # Headless MuJoCo rendering: EGL works through Mesa without a display. Respect a user's choice
 # (e.g. MUJOCO_GL=osmesa); robosuite reads this when it is first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
+# OpenMP threads that spin-wait (libgomp's default, used by PyTorch) collapse when the cores are
+# shared with anything else: a training step ran 12-17x slower on a busy 2-core machine. Passive
+# waiting costs little when idle. It only takes effect if set before torch is first imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from embodied_envs.registration import DECK_ENV_ID, INSERTION_ENV_IDS, register_all  # noqa: E402
 
