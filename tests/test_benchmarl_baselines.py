@@ -14,6 +14,7 @@ from embodied_algos.benchmarl_baselines import (
     BASELINE_ALGOS,
     CRITIC_CELLS,
     BenchMARLDeckPolicy,
+    IterationTimer,
     allowed_hyperparams,
     build_configs,
     find_checkpoint,
@@ -41,17 +42,23 @@ TINY = {
 
 
 @pytest.fixture(scope="module", params=BASELINE_ALGOS)
-def trained(request, tmp_path_factory) -> tuple[str, Path]:
+def trained(request, tmp_path_factory) -> tuple[str, Path, IterationTimer]:
     algo = request.param
+    timer = IterationTimer()  # also proves a callback survives BenchMARL's pickled config
     run = train_baseline(
         algo, ENV_KWARGS, n_timesteps=FRAMES, seed=0,
         log_dir=tmp_path_factory.mktemp(algo), hyperparams={**TINY, "lr": 1e-3}, progress=False,
+        callbacks=[timer],
     )  # fmt: skip
-    return algo, run
+    return algo, run, timer
 
 
 def test_training_writes_the_run_folder(trained):
-    algo, run = trained
+    algo, run, timer = trained
+    assert timer.frames == [500, 1000, 1500, 2000]  # one stamp per iteration
+    assert timer.times == sorted(timer.times) and timer.frames_per_second(skip=1) > 0
+    with pytest.raises(ValueError, match="skip"):
+        timer.frames_per_second(skip=4)
     cfg = json.loads((run / "config.json").read_text())
     assert (cfg["algo"], cfg["seed"], cfg["status"]) == (algo, 0, "done")
     assert cfg["frames"] == FRAMES and cfg["iterations"] == FRAMES // 500
@@ -78,7 +85,7 @@ def test_training_writes_the_run_folder(trained):
 
 
 def test_loaded_policy_is_the_trained_one(trained):
-    algo, run = trained
+    algo, run, _ = trained
     policy = load_baseline_policy(run)
     assert isinstance(policy, BenchMARLDeckPolicy) and policy.algo == algo
     ckpt = torch.load(find_checkpoint(run), weights_only=False)["loss_agents"]
@@ -90,7 +97,7 @@ def test_loaded_policy_is_the_trained_one(trained):
 
 
 def test_policy_acts_greedily_within_the_masks(trained):
-    algo, run = trained
+    algo, run, _ = trained
     policy = load_baseline_policy(run)
     env = DeckSwarmTorchEnv(num_envs=5, seed=3, **make_eval_env_kwargs(run))
     td = env.reset()
@@ -114,7 +121,7 @@ def test_policy_acts_greedily_within_the_masks(trained):
 
 
 def test_evaluate_deck_gives_the_common_json(trained, tmp_path):
-    algo, run = trained
+    algo, run, _ = trained
     out = tmp_path / "eval.json"
     env_kwargs = make_eval_env_kwargs(run)
     result = evaluate_deck(load_baseline_policy(run), env_kwargs=env_kwargs, n_episodes=4, seed=7,
