@@ -83,6 +83,8 @@ class TaskSpaceImpedance:
         self._w_local = np.zeros(3)
         self._period = 1.0
         self._vd = np.zeros(6)
+        self._continuous = False
+        self.restart_tol = 0.005
 
     # ------------------------------------------------------------------ poses
     def site_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -93,8 +95,22 @@ class TaskSpaceImpedance:
         return pos, quat
 
     def begin_period(self, pos_goal: np.ndarray, quat_goal: np.ndarray, period: float) -> None:
-        """Start a control period that moves the setpoint from the current pose to the goal."""
-        p0, q0 = self.site_pose()
+        """Start a control period that moves the setpoint to the goal.
+
+        The setpoint starts where the previous period's setpoint ended, so it is continuous
+        across periods (restarting it at the measured pose would step the tracking error at
+        every period boundary, a force spike every 50 ms in contact); after :meth:`reset` or
+        if the TCP is more than ``restart_tol`` away from it, it restarts at the measured pose.
+        """
+        p_meas, q_meas = self.site_pose()
+        p0, q0 = p_meas, q_meas
+        if self._continuous:
+            p_end = self._p0 + self._dp
+            q_end = self._q0.copy()
+            mujoco.mju_quatIntegrate(q_end, self._w_local, 1.0)
+            if np.linalg.norm(p_end - p_meas) < self.restart_tol:
+                p0, q0 = p_end, q_end
+        self._continuous = True
         self._p0 = p0
         self._dp = np.asarray(pos_goal, dtype=float) - p0
         self._q0 = q0
@@ -106,6 +122,10 @@ class TaskSpaceImpedance:
         mujoco.mju_rotVecQuat(self._w, self._w_local, q0)
         self._period = float(period)
         self._vd = np.concatenate([self._dp, self._w]) / self._period
+
+    def reset(self) -> None:
+        """Forget the previous setpoint (the next period starts at the measured pose)."""
+        self._continuous = False
 
     def hold(self, period: float) -> None:
         """Start a period whose goal is the current pose (hold still)."""

@@ -194,6 +194,8 @@ class InsertionEnv(ManipulationEnv):
         if kwargs.get("gripper_types", "default") not in ("default", "PandaGripper"):
             raise ValueError("gripper_types must be 'default' (PandaGripper)")
         self._ready = False
+        #: set to a list to log (time, fx, fy, fz, part/receptacle normal force) every substep
+        self.substep_log: list | None = None
         self.sim_diverged = False
         self.last_peak_force = 0.0
         self.episode_peak_force = 0.0
@@ -444,6 +446,7 @@ class InsertionEnv(ManipulationEnv):
         peak = 0.0
         step1, step2, apply = mujoco.mj_step1, mujoco.mj_step2, ctrl.apply
         inv = 1.0 / n
+        rec = self.substep_log
         for k in range(n):
             step1(m, d)
             apply((k + 1) * inv)
@@ -452,6 +455,8 @@ class InsertionEnv(ManipulationEnv):
             f2 = f @ f
             if f2 > peak:
                 peak = f2
+            if rec is not None:
+                rec.append((d.time, *f, self.contact_force()))
         self.last_peak_force = math.sqrt(peak)
 
     def _check_diverged(self) -> bool:

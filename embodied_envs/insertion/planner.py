@@ -40,6 +40,8 @@ class PlannerConfig:
     align_rot_tol: float = math.radians(0.5)
     approach_pos_tol: float = 0.002
     contact_force: float = 1.0
+    lateral_ki: float = 0.3  # per step, on the lateral tip error after the approach
+    lateral_i_max: float = 0.002
 
 
 def _rotvec(R_to: np.ndarray, R_from: np.ndarray) -> np.ndarray:
@@ -61,10 +63,12 @@ class InsertionPlanner:
         self.env = env
         self.cfg = config or PlannerConfig()
         self.phase = "approach"
+        self._i_lat = np.zeros(3)
 
     def reset(self) -> None:
         """Start a new episode from the env's current estimates."""
         self.phase = "approach"
+        self._i_lat = np.zeros(3)
         env = self.env
         c, s = math.cos(env.receptacle_yaw_estimate), math.sin(env.receptacle_yaw_estimate)
         self.R_rec = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -109,12 +113,22 @@ class InsertionPlanner:
         n = float(np.linalg.norm(dp))
         if n > speed:
             dp *= speed / n
+        # integral action on the lateral error while aligning in free space: joint friction
+        # otherwise leaves a steady offset of ~0.1-0.2 mm, as large as the clearance. Frozen
+        # (kept, not grown) in contact, so that the lead-in can still centre the part.
+        in_contact = self.phase in ("descend", "insert") and (h < 0.0 or force > cfg.contact_force)
+        if self.phase != "approach":
+            if not in_contact:
+                z = self.R_rec[:, 2]
+                lat = (tcp_target - tcp) - z * (z @ (tcp_target - tcp))
+                self._i_lat = np.clip(self._i_lat + cfg.lateral_ki * lat, -cfg.lateral_i_max,
+                                      cfg.lateral_i_max)
+            dp = dp + self._i_lat
         a = np.zeros(6)
         a[:3] = dp / env.action_scale[0]
         a[3:] = rot_err / env.action_scale[1]
         a = np.clip(a, -1.0, 1.0)
-        contact = CONTACT if (self.phase in ("descend", "insert")
-                              and (h < 0.0 or force > cfg.contact_force)) else FREE_SPACE
+        contact = CONTACT if in_contact else FREE_SPACE
         return a, contact
 
     @property

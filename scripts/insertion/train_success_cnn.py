@@ -141,7 +141,7 @@ def main() -> None:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         m = metrics(model, test)["all"]
         print(f"epoch {epoch + 1}: loss {total / n:.4f}  held-out P {m['precision']:.3f} "
               f"R {m['recall']:.3f} acc {m['accuracy']:.3f}")
