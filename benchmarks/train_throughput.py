@@ -24,7 +24,7 @@ average out the load of a shared machine; the rates reported are total frames ov
 
 Usage::
 
-    python benchmarks/train_throughput.py [--iters 3] [--rounds 1] [--num-envs 64]
+    python benchmarks/train_throughput.py [--iters 4] [--rounds 3] [--num-envs 64]
         [--rollout-len 32] [--n-epochs 4] [--minibatch-size 512]
         [--out benchmarks/results/train_throughput.json]
 
@@ -43,11 +43,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import torch
+# Passive OpenMP waiting (what importing embodied_algos sets): it only takes effect before torch
+# is first imported, and import sorting puts torch before embodied_algos.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from embodied_algos.benchmarl_baselines import IterationTimer, train_baseline
-from embodied_algos.edpf_bdr.config import EDPFConfig
-from embodied_algos.edpf_bdr.trainer import EDPFTrainer
+import torch  # noqa: E402
+
+from embodied_algos.benchmarl_baselines import IterationTimer, train_baseline  # noqa: E402
+from embodied_algos.edpf_bdr.config import EDPFConfig  # noqa: E402
+from embodied_algos.edpf_bdr.trainer import EDPFTrainer  # noqa: E402
 
 TARGET_RATIO = 0.7
 DEFAULT_OUT = Path(__file__).parent / "results" / "train_throughput.json"
@@ -133,8 +137,8 @@ def time_mappo(args: argparse.Namespace, seed: int, frame_stack: int) -> dict[st
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print the rates, write the JSON; returns what it wrote."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--iters", type=int, default=3, help="timed iterations per trainer and round")
-    p.add_argument("--rounds", type=int, default=1, help="pairs of measurements, order alternating")
+    p.add_argument("--iters", type=int, default=4, help="timed iterations per trainer and round")
+    p.add_argument("--rounds", type=int, default=3, help="pairs of measurements, order alternating")
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--rollout-len", type=int, default=32)
     p.add_argument("--n-epochs", type=int, default=4)
@@ -200,6 +204,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "cpu_count": os.cpu_count(),
             "torch": torch.__version__,
             "torch_threads": torch.get_num_threads(),
+            "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY"),
             "loadavg_before": load_before,
             "loadavg_after": os.getloadavg(),
         },
