@@ -61,16 +61,20 @@ class EDPFAgent(torch.nn.Module):
 
     @torch.no_grad()
     def act(self, view, proprio, mask, lam: float, greedy: bool = False, generator=None):
-        """Sample from π_final for ``(B, N, ...)`` observations; returns action, log-prob, probs."""
+        """Sample from π_final for ``(B, N, ...)`` observations.
+
+        Returns the action, its log-probability, the probabilities and the individual values
+        V_indep (the trainer keeps them so GAE needs no second pass over the rollout).
+        """
         s_logits = self.shared(view, proprio)
-        i_logits, _ = self.indep(view, proprio)
+        i_logits, v_ind = self.indep(view, proprio)
         probs = fuse(s_logits, i_logits, lam, mask)
         if greedy:
             action = probs.argmax(-1)
         else:
             flat = probs.reshape(-1, probs.shape[-1])
             action = torch.multinomial(flat, 1, generator=generator).reshape(probs.shape[:-1])
-        return action, log_prob(probs, action), probs, i_logits
+        return action, log_prob(probs, action), probs, v_ind
 
 
 class EDPFTrainer:
@@ -127,7 +131,7 @@ class EDPFTrainer:
         for _ in range(cfg.rollout_len):
             obs = td[GROUP]
             view, proprio, mask = obs["observation", "view"], obs["observation", "proprio"], obs["action_mask"]
-            action, logp, _, _ = self.agent.act(view, proprio, mask, lam, generator=self.gen)
+            action, logp, _, v_ind = self.agent.act(view, proprio, mask, lam, generator=self.gen)
             td.set((GROUP, "action"), action)
             stepped, td = env.step_and_maybe_reset(td)
             nxt = stepped["next"]
@@ -135,7 +139,7 @@ class EDPFTrainer:
                 TensorDict(
                     {
                         "view": view, "proprio": proprio, "mask": mask, "action": action,
-                        "old_logp": logp, "state": stepped["state"],
+                        "old_logp": logp, "state": stepped["state"], "v_ind": v_ind,
                         "next_state": nxt["state"],
                         "next_view": nxt[GROUP, "observation", "view"],
                         "next_proprio": nxt[GROUP, "observation", "proprio"],
@@ -157,28 +161,41 @@ class EDPFTrainer:
 
     @torch.no_grad()
     def advantages(self, batch: TensorDict) -> None:
-        """Team GAE on V_shared(s) and per-agent GAE on V_indep, written into ``batch``."""
+        """Team GAE on V_shared(s) and per-agent GAE on V_indep, written into ``batch``.
+
+        V_indep(o_t) comes from the rollout; the value of the next observation is the next step's
+        value, except where an episode ended or the rollout stops: only those next observations
+        are evaluated here.
+        """
         cfg = self.cfg
         b, t = batch.batch_size
         v_team = self.agent.critic(batch["state"])
         v_team_next = self.agent.critic(batch["next_state"])
-        team_reward = batch["reward"].sum(-1)
+        v_ind = batch["v_ind"]
+        v_ind_next = torch.empty_like(v_ind)
+        v_ind_next[:, :-1] = v_ind[:, 1:]
         done, term = batch["done"], batch["terminated"]
+        fresh = done.clone()
+        fresh[:, -1] = True  # the rollout's last next-observation was never acted on
+        if fresh.any():
+            _, v_fresh = self.agent.indep(batch["next_view"][fresh], batch["next_proprio"][fresh])
+            v_ind_next[fresh] = v_fresh
+        team_reward = batch["reward"].sum(-1)
         adv, ret = generalized_advantage_estimate(
             cfg.gamma, cfg.gae_lambda, v_team.unsqueeze(-1), v_team_next.unsqueeze(-1),
             team_reward.unsqueeze(-1), done.unsqueeze(-1), term.unsqueeze(-1), time_dim=1,
         )  # fmt: skip
         batch["adv_team"], batch["ret_team"] = adv.squeeze(-1), ret.squeeze(-1)
-        flat = lambda x: x.reshape(b * t, *x.shape[2:])  # noqa: E731
-        _, v_ind = self.agent.indep(flat(batch["view"]), flat(batch["proprio"]))
-        _, v_ind_next = self.agent.indep(flat(batch["next_view"]), flat(batch["next_proprio"]))
         n = v_ind.shape[-1]
-        per_agent = lambda x: x.reshape(b, t, n).transpose(1, 2).unsqueeze(-1)  # (B, N, T, 1)  # noqa: E731
+
+        def per_agent(x: torch.Tensor) -> torch.Tensor:  # (B, T, N) -> (B, N, T, 1)
+            return x.transpose(1, 2).unsqueeze(-1)
+
         d = done.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
         tm = term.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
         adv_i, ret_i = generalized_advantage_estimate(
             cfg.gamma, cfg.gae_lambda, per_agent(v_ind), per_agent(v_ind_next),
-            batch["reward"].transpose(1, 2).unsqueeze(-1), d, tm, time_dim=2,
+            per_agent(batch["reward"]), d, tm, time_dim=2,
         )  # fmt: skip
         batch["adv_ind"] = adv_i.squeeze(-1).transpose(1, 2)
         batch["ret_ind"] = ret_i.squeeze(-1).transpose(1, 2)
