@@ -41,10 +41,15 @@ class SuccessCNN(nn.Module):
         )
         self.head = nn.Sequential(nn.Linear(2 * width + n_tasks, 32), nn.ReLU(), nn.Linear(32, 1))
 
-    @staticmethod
-    def preprocess(frames: torch.Tensor) -> torch.Tensor:
-        """(B, 2, H, W, 3) uint8 -> (B, 6, H, W) float in [-0.5, 0.5]."""
-        x = frames.permute(0, 1, 4, 2, 3).float() / 255.0 - 0.5
+    #: rows / columns of the 84x84 frames the network looks at: the part is held rigidly, so its
+    #: tip and the receptacle mouth always project into this window (the rest is table)
+    CROP = (slice(14, 78), slice(10, 74))
+
+    @classmethod
+    def preprocess(cls, frames: torch.Tensor) -> torch.Tensor:
+        """(B, 2, 84, 84, 3) uint8 -> (B, 6, 64, 64) float in [-0.5, 0.5] (cropped)."""
+        rows, cols = cls.CROP
+        x = frames[:, :, rows, cols].permute(0, 1, 4, 2, 3).float() / 255.0 - 0.5
         return x.reshape(x.shape[0], 6, x.shape[3], x.shape[4])
 
     def forward(self, frames: torch.Tensor, task: torch.Tensor) -> torch.Tensor:

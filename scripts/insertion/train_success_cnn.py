@@ -6,10 +6,10 @@ within 8 mm of the seat to give near-boundary negatives, and episodes go on afte
 that there are positives). Episodes never terminate on success here. Every frame within 30 mm of
 the mouth is kept (15 % of the far ones). Label: ``InsertionEnv.insertion_state().success``.
 
-Training seeds and held-out seeds are disjoint; precision/recall are reported on the held-out
-episodes and written to JSON next to the weights' metrics.
+Training, validation (model selection) and held-out seeds are disjoint; precision/recall are
+reported on the held-out episodes only and written to JSON.
 
-    python scripts/insertion/train_success_cnn.py --train-episodes 80 --test-episodes 30
+    python scripts/insertion/train_success_cnn.py --train-episodes 70 --val-episodes 10 --test-episodes 25
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from embodied_envs.insertion.gym_env import InsertionGymEnv  # noqa: E402
 from embodied_envs.insertion.success import DEFAULT_WEIGHTS, TASK_INDEX, SuccessCNN  # noqa: E402
 
 
-def collect(task: str, seeds, horizon: int = 80, desc: str = "") -> dict:
+def collect(task: str, seeds, horizon: int = 130, desc: str = "") -> dict:
     """Rendered stereo pairs, labels, depths for planner episodes with the given seeds."""
     env = InsertionGymEnv(task=task, obs_mode="state", horizon=horizon)
     sim, planner = env.sim, env.planner
@@ -65,17 +65,20 @@ def _cat(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def random_shift(x: torch.Tensor, pad: int = 4) -> torch.Tensor:
-    """DrQ-style random shift of (B, 2, H, W, 3) uint8 images (same shift for both cameras)."""
+def random_shift(x: torch.Tensor, pad: int = 4, groups: int = 4) -> torch.Tensor:
+    """DrQ-style random shift of (B, 2, H, W, 3) uint8 images, edge-replicated.
+
+    One shift per group of samples (and the same for both cameras), which keeps it cheap.
+    """
     b, c, h, w, ch = x.shape
-    xp = torch.nn.functional.pad(x.permute(0, 1, 4, 2, 3).reshape(b, c * ch, h, w).float(),
-                                 (pad, pad, pad, pad), mode="replicate")
-    out = torch.empty((b, c * ch, h, w))
-    ix = torch.randint(0, 2 * pad + 1, (b,))
-    iy = torch.randint(0, 2 * pad + 1, (b,))
-    for i in range(b):
-        out[i] = xp[i, :, iy[i]:iy[i] + h, ix[i]:ix[i] + w]
-    return out.reshape(b, c, ch, h, w).permute(0, 1, 3, 4, 2).to(torch.uint8)
+    xp = torch.cat([x[:, :, :1].expand(b, c, pad, w, ch), x, x[:, :, -1:].expand(b, c, pad, w, ch)], 2)
+    xp = torch.cat([xp[:, :, :, :1].expand(b, c, h + 2 * pad, pad, ch), xp,
+                    xp[:, :, :, -1:].expand(b, c, h + 2 * pad, pad, ch)], 3)
+    out = torch.empty_like(x)
+    for idx in torch.arange(b).chunk(groups):
+        dy, dx = (int(v) for v in torch.randint(0, 2 * pad + 1, (2,)))
+        out[idx] = xp[idx, :, dy:dy + h, dx:dx + w]
+    return out
 
 
 def metrics(model: SuccessCNN, data: dict, threshold: float = 0.5) -> dict:
@@ -107,7 +110,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train-episodes", type=int, default=80)
     ap.add_argument("--test-episodes", type=int, default=30)
-    ap.add_argument("--epochs", type=int, default=12)
+    ap.add_argument("--epochs", type=int, default=8)
+    ap.add_argument("--val-episodes", type=int, default=10,
+                    help="episodes per task (from the training seeds' range end) held for model selection")
     ap.add_argument("--width", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(DEFAULT_WEIGHTS))
@@ -115,10 +120,13 @@ def main() -> None:
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     t0 = time.time()
-    train = _cat([collect(t, range(args.train_episodes), desc=f"{t} train") for t in TASK_INDEX])
+    n_fit = args.train_episodes - args.val_episodes
+    train = _cat([collect(t, range(n_fit), desc=f"{t} train") for t in TASK_INDEX])
+    val = _cat([collect(t, range(n_fit, args.train_episodes), desc=f"{t} val") for t in TASK_INDEX])
     test_seeds = range(100_000, 100_000 + args.test_episodes)
     test = _cat([collect(t, test_seeds, desc=f"{t} held-out") for t in TASK_INDEX])
-    print(f"data: {len(train['labels'])} train frames ({train['labels'].mean():.2f} positive), "
+    print(f"data: {len(val['labels'])} validation frames ({val['labels'].mean():.2f} positive), "
+          f"{len(train['labels'])} train frames ({train['labels'].mean():.2f} positive), "
           f"{len(test['labels'])} held-out frames ({test['labels'].mean():.2f} positive), "
           f"{time.time() - t0:.0f} s")
     model = SuccessCNN(width=args.width)
@@ -130,6 +138,7 @@ def main() -> None:
     labels = torch.from_numpy(train["labels"])
     tasks = torch.from_numpy(train["task"])
     g = torch.Generator().manual_seed(args.seed)
+    best_f1, best_state = -1.0, None
     for epoch in range(args.epochs):
         model.train()
         perm = torch.randperm(n, generator=g)
@@ -142,18 +151,23 @@ def main() -> None:
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
-        m = metrics(model, test)["all"]
-        print(f"epoch {epoch + 1}: loss {total / n:.4f}  held-out P {m['precision']:.3f} "
-              f"R {m['recall']:.3f} acc {m['accuracy']:.3f}")
+        m = metrics(model, val)["all"]
+        f1 = 2 * m["precision"] * m["recall"] / max(m["precision"] + m["recall"], 1e-9)
+        print(f"epoch {epoch + 1}: loss {total / n:.4f}  validation P {m['precision']:.3f} "
+              f"R {m['recall']:.3f} F1 {f1:.3f}")
+        if f1 >= best_f1:  # model selection on the validation episodes, never the held-out
+            best_f1, best_state = f1, {k: v.detach().clone() for k, v in model.state_dict().items()}
+    model.load_state_dict(best_state)
     final = metrics(model, test)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    torch.save({"state_dict": state, "width": args.width, "threshold": 0.5}, out)
+    torch.save({"state_dict": best_state, "width": args.width, "threshold": 0.5}, out)
     Path(args.metrics).parent.mkdir(parents=True, exist_ok=True)
     Path(args.metrics).write_text(json.dumps({
         "train_episodes_per_task": args.train_episodes, "test_episodes_per_task": args.test_episodes,
-        "train_frames": int(n), "test_frames": int(len(test["labels"])),
+        "val_episodes_per_task": args.val_episodes, "horizon": 130,
+        "train_frames": int(n), "val_frames": int(len(val["labels"])),
+        "test_frames": int(len(test["labels"])), "test_seeds": [100_000, 100_000 + args.test_episodes],
         "epochs": args.epochs, "parameters": sum(p.numel() for p in model.parameters()),
         "weights_bytes": out.stat().st_size, "held_out": final}, indent=2))
     print(json.dumps(final, indent=2))
