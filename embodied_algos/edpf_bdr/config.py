@@ -50,6 +50,7 @@ class EDPFConfig:
     beta_i: float = 0.1
     beta_e: float = 0.01
     beta_d: float = 0.1
+    shared_reward: str = "team"  # "team": the paper's team reward; "agent": per-agent, BenchMARL-style
     diversity_control: str = "target"
     D_target: float = 2.0
     tau: float = 0.05
@@ -63,6 +64,7 @@ class EDPFConfig:
     shared_hidden: int = 128
     critic_hidden: int = 256
     checkpoint_every: int = 10  # iterations
+    torch_threads: int | None = None  # None: PyTorch's default (all cores); 1 is best on a busy machine
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -90,6 +92,12 @@ class EDPFConfig:
             raise ConfigError(
                 f"diversity_control={self.diversity_control!r}; allowed: {', '.join(DIVERSITY_MODES)}"
             )
+        if self.torch_threads is not None and (
+            isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 1
+        ):
+            raise ConfigError(f"torch_threads must be a positive integer or null, got {self.torch_threads!r}")
+        if self.shared_reward not in ("team", "agent"):
+            raise ConfigError(f"shared_reward={self.shared_reward!r}; allowed: team, agent")
         if self.w2 not in ("logits", "exact"):
             raise ConfigError(f"w2={self.w2!r}; allowed: logits, exact")
         if not isinstance(self.env_kwargs, dict):

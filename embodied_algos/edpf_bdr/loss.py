@@ -39,7 +39,7 @@ class EDPFLoss(LossModule):
 
     Expects a flat minibatch tensordict of deck-steps with keys ``view (M, N, K, C, h, w)``,
     ``proprio (M, N, P)``, ``mask (M, N, A)``, ``action (M, N)``, ``old_logp (M, N)``,
-    ``lam (M,)``, ``state (M, S)``, ``adv_team (M,)``, ``ret_team (M,)``, ``adv_ind (M, N)``,
+    ``lam (M,)``, ``state (M, S)``, ``adv_shared (M,)``, ``ret_shared (M,)``, ``adv_ind (M, N)``,
     ``ret_ind (M, N)``.
     """
 
@@ -59,10 +59,12 @@ class EDPFLoss(LossModule):
 
         p_for_shared = fuse(s_logits, i_logits.detach(), lam, mask)
         p_for_indep = fuse(s_logits.detach(), i_logits, lam, mask)
-        adv_team = batch["adv_team"].unsqueeze(-1).expand_as(old_logp)
-        loss_pi_s = clipped_policy_loss(log_prob(p_for_shared, action), old_logp, adv_team, cfg.clip_epsilon)
+        adv_shared = batch["adv_shared"]
+        if adv_shared.dim() == 1:  # team advantage: the same for every agent of a deck-step
+            adv_shared = adv_shared.unsqueeze(-1).expand_as(old_logp)
+        loss_pi_s = clipped_policy_loss(log_prob(p_for_shared, action), old_logp, adv_shared, cfg.clip_epsilon)
         loss_pi_i = clipped_policy_loss(log_prob(p_for_indep, action), old_logp, batch["adv_ind"], cfg.clip_epsilon)
-        loss_v_s = ((self.critic(batch["state"]) - batch["ret_team"]) ** 2).mean()
+        loss_v_s = ((self.critic(batch["state"]) - batch["ret_shared"]) ** 2).mean()
         loss_v_i = ((v_ind - batch["ret_ind"]) ** 2).mean()
         valid_s = invalid_mass(s_logits, mask).mean()
         valid_i = invalid_mass(i_logits, mask).mean()

@@ -188,13 +188,20 @@ class SharedActor(nn.Module):
 
 
 class CentralCritic(nn.Module):
-    """V_shared(s): the team value from the global state (centralised training)."""
+    """V_shared(s) from the global state (centralised training).
 
-    def __init__(self, state_dim: int, hidden: int = 256) -> None:
+    ``n_values = 1``: the team value; ``n_values = N``: one value per agent (MAPPO with per-agent
+    rewards, as BenchMARL's MAPPO does), output ``(..., N)``.
+    """
+
+    def __init__(self, state_dim: int, hidden: int = 256, n_values: int = 1) -> None:
         super().__init__()
+        self.n_values = n_values
         self.net = nn.Sequential(
-            nn.Linear(state_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
-        )
+            nn.Linear(state_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, n_values),
+        )  # fmt: skip
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
-        return self.net(state).squeeze(-1)
+        out = self.net(state)
+        return out.squeeze(-1) if self.n_values == 1 else out

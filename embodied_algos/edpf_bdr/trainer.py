@@ -53,7 +53,8 @@ class EDPFAgent(torch.nn.Module):
                  state_dim: int) -> None:  # fmt: skip
         super().__init__()
         self.shared = SharedActor(view_shape, NUM_PROPRIO, NUM_ACTIONS, hidden=cfg.shared_hidden)
-        self.critic = CentralCritic(state_dim, hidden=cfg.critic_hidden)
+        self.critic = CentralCritic(state_dim, hidden=cfg.critic_hidden,
+                                    n_values=n_agents if cfg.shared_reward == "agent" else 1)  # fmt: skip
         self.indep = IndividualPolicies(
             n_agents, view_shape, NUM_PROPRIO, NUM_ACTIONS, conv_hidden=cfg.conv_hidden,
             feature_dim=cfg.feature_dim, lstm_hidden=cfg.lstm_hidden,
@@ -92,6 +93,8 @@ class EDPFTrainer:
         self.cfg, self.seed, self.progress = cfg, int(seed), progress
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if cfg.torch_threads is not None:
+            torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(self.seed)
         env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
         self.env = DeckSwarmTorchEnv(num_envs=cfg.num_envs, seed=self.seed, **env_kwargs)
@@ -180,12 +183,6 @@ class EDPFTrainer:
         if fresh.any():
             _, v_fresh = self.agent.indep(batch["next_view"][fresh], batch["next_proprio"][fresh])
             v_ind_next[fresh] = v_fresh
-        team_reward = batch["reward"].sum(-1)
-        adv, ret = generalized_advantage_estimate(
-            cfg.gamma, cfg.gae_lambda, v_team.unsqueeze(-1), v_team_next.unsqueeze(-1),
-            team_reward.unsqueeze(-1), done.unsqueeze(-1), term.unsqueeze(-1), time_dim=1,
-        )  # fmt: skip
-        batch["adv_team"], batch["ret_team"] = adv.squeeze(-1), ret.squeeze(-1)
         n = v_ind.shape[-1]
 
         def per_agent(x: torch.Tensor) -> torch.Tensor:  # (B, T, N) -> (B, N, T, 1)
@@ -193,6 +190,20 @@ class EDPFTrainer:
 
         d = done.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
         tm = term.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
+        if cfg.shared_reward == "team":
+            team_reward = batch["reward"].sum(-1)
+            adv, ret = generalized_advantage_estimate(
+                cfg.gamma, cfg.gae_lambda, v_team.unsqueeze(-1), v_team_next.unsqueeze(-1),
+                team_reward.unsqueeze(-1), done.unsqueeze(-1), term.unsqueeze(-1), time_dim=1,
+            )  # fmt: skip
+            batch["adv_shared"], batch["ret_shared"] = adv.squeeze(-1), ret.squeeze(-1)
+        else:  # per-agent rewards, per-agent centralised values
+            adv, ret = generalized_advantage_estimate(
+                cfg.gamma, cfg.gae_lambda, per_agent(v_team), per_agent(v_team_next),
+                per_agent(batch["reward"]), d, tm, time_dim=2,
+            )  # fmt: skip
+            batch["adv_shared"] = adv.squeeze(-1).transpose(1, 2)
+            batch["ret_shared"] = ret.squeeze(-1).transpose(1, 2)
         adv_i, ret_i = generalized_advantage_estimate(
             cfg.gamma, cfg.gae_lambda, per_agent(v_ind), per_agent(v_ind_next),
             per_agent(batch["reward"]), d, tm, time_dim=2,
@@ -204,8 +215,8 @@ class EDPFTrainer:
         """``n_epochs`` of minibatch updates; returns the mean of every logged loss term."""
         cfg = self.cfg
         flat = batch.reshape(-1)
-        keys = ("view", "proprio", "mask", "action", "old_logp", "lam", "state", "adv_team",
-                "ret_team", "adv_ind", "ret_ind")  # fmt: skip
+        keys = ("view", "proprio", "mask", "action", "old_logp", "lam", "state", "adv_shared",
+                "ret_shared", "adv_ind", "ret_ind")  # fmt: skip
         flat = flat.select(*keys)
         old_probs = None
         logs: dict[str, list[float]] = {}
@@ -215,7 +226,7 @@ class EDPFTrainer:
             perm = torch.randperm(n, generator=self.gen)
             for start in range(0, n - mb + 1, mb):
                 sample = flat[perm[start : start + mb]].clone()
-                for k in ("adv_team", "adv_ind"):
+                for k in ("adv_shared", "adv_ind"):
                     a = sample[k]
                     sample[k] = (a - a.mean()) / (a.std() + 1e-8)
                 out = self.loss(sample)

@@ -143,7 +143,7 @@ def _batch(m: int, n: int) -> dict:
         "view": torch.rand(m, n, *VIEW, generator=g), "proprio": torch.rand(m, n, 16, generator=g),
         "mask": mask, "action": action, "old_logp": torch.log(torch.full((m, n), 0.2)),
         "lam": torch.full((m,), 1.5), "state": torch.rand(m, 20, generator=g),
-        "adv_team": torch.randn(m, generator=g), "ret_team": torch.randn(m, generator=g),
+        "adv_shared": torch.randn(m, generator=g), "ret_shared": torch.randn(m, generator=g),
         "adv_ind": torch.randn(m, n, generator=g), "ret_ind": torch.randn(m, n, generator=g),
     }  # fmt: skip
 
@@ -169,13 +169,13 @@ def test_loss_terms_match_a_reference_computation():
     p_final = (masked_probs(s_logits, mask) + lam * masked_probs(i_logits, mask)) / (1 + lam)
     logp = torch.log(p_final.gather(-1, a.unsqueeze(-1)).squeeze(-1))
     ratio = torch.exp(logp - b["old_logp"])
-    adv_t = b["adv_team"].unsqueeze(-1).expand(m, n)
+    adv_t = b["adv_shared"].unsqueeze(-1).expand(m, n)
 
     def surrogate(adv):
         return -torch.min(ratio * adv, torch.clamp(ratio, 0.8, 1.2) * adv).mean()
 
     ref_pi_s, ref_pi_i = surrogate(adv_t), surrogate(b["adv_ind"])
-    ref_v_s = ((critic(b["state"]) - b["ret_team"]) ** 2).mean()
+    ref_v_s = ((critic(b["state"]) - b["ret_shared"]) ** 2).mean()
     ref_v_i = ((v_ind - b["ret_ind"]) ** 2).mean()
     ref_valid_s = (torch.softmax(s_logits, -1) * ~mask).sum(-1).mean()
     ref_h_s = entropy(masked_probs(s_logits, mask)).mean()
