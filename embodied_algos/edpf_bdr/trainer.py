@@ -183,13 +183,6 @@ class EDPFTrainer:
         if fresh.any():
             _, v_fresh = self.agent.indep(batch["next_view"][fresh], batch["next_proprio"][fresh])
             v_ind_next[fresh] = v_fresh
-        n = v_ind.shape[-1]
-
-        def per_agent(x: torch.Tensor) -> torch.Tensor:  # (B, T, N) -> (B, N, T, 1)
-            return x.transpose(1, 2).unsqueeze(-1)
-
-        d = done.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
-        tm = term.unsqueeze(1).expand(b, n, t).unsqueeze(-1)
         if cfg.shared_reward == "team":
             team_reward = batch["reward"].sum(-1)
             adv, ret = generalized_advantage_estimate(
@@ -198,18 +191,24 @@ class EDPFTrainer:
             )  # fmt: skip
             batch["adv_shared"], batch["ret_shared"] = adv.squeeze(-1), ret.squeeze(-1)
         else:  # per-agent rewards, per-agent centralised values
-            adv, ret = generalized_advantage_estimate(
-                cfg.gamma, cfg.gae_lambda, per_agent(v_team), per_agent(v_team_next),
-                per_agent(batch["reward"]), d, tm, time_dim=2,
-            )  # fmt: skip
-            batch["adv_shared"] = adv.squeeze(-1).transpose(1, 2)
-            batch["ret_shared"] = ret.squeeze(-1).transpose(1, 2)
-        adv_i, ret_i = generalized_advantage_estimate(
-            cfg.gamma, cfg.gae_lambda, per_agent(v_ind), per_agent(v_ind_next),
-            per_agent(batch["reward"]), d, tm, time_dim=2,
+            batch["adv_shared"], batch["ret_shared"] = self._per_agent_gae(batch, v_team, v_team_next)
+        batch["adv_ind"], batch["ret_ind"] = self._per_agent_gae(batch, v_ind, v_ind_next)
+
+    def _per_agent_gae(self, batch: TensorDict, value: torch.Tensor, next_value: torch.Tensor):
+        """GAE of each agent's own reward; values ``(B, T, N)`` -> advantages, returns ``(B, T, N)``."""
+        b, t = batch.batch_size
+        n = value.shape[-1]
+
+        def per_agent(x: torch.Tensor) -> torch.Tensor:  # (B, T, N) -> (B, N, T, 1)
+            return x.transpose(1, 2).unsqueeze(-1)
+
+        done = batch["done"].unsqueeze(1).expand(b, n, t).unsqueeze(-1)
+        term = batch["terminated"].unsqueeze(1).expand(b, n, t).unsqueeze(-1)
+        adv, ret = generalized_advantage_estimate(
+            self.cfg.gamma, self.cfg.gae_lambda, per_agent(value), per_agent(next_value),
+            per_agent(batch["reward"]), done, term, time_dim=2,
         )  # fmt: skip
-        batch["adv_ind"] = adv_i.squeeze(-1).transpose(1, 2)
-        batch["ret_ind"] = ret_i.squeeze(-1).transpose(1, 2)
+        return adv.squeeze(-1).transpose(1, 2), ret.squeeze(-1).transpose(1, 2)
 
     def update(self, batch: TensorDict) -> dict[str, float]:
         """``n_epochs`` of minibatch updates; returns the mean of every logged loss term."""
