@@ -19,6 +19,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import math  # noqa: E402
+import xml.etree.ElementTree as ET  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -193,7 +194,6 @@ class InsertionEnv(ManipulationEnv):
         kwargs.setdefault("lite_physics", True)
         if kwargs.get("gripper_types", "default") not in ("default", "PandaGripper"):
             raise ValueError("gripper_types must be 'default' (PandaGripper)")
-        self._ready = False
         #: set to a list to log (time, fx, fy, fz, part/receptacle normal force) every substep
         self.substep_log: list | None = None
         self.sim_diverged = False
@@ -228,8 +228,6 @@ class InsertionEnv(ManipulationEnv):
                             attribs={"name": f"{gripper.naming_prefix}eef"}, return_first=True)
         if eef is None:
             raise RuntimeError("could not find the gripper's eef body")
-        import xml.etree.ElementTree as ET
-
         tcp = ET.Element("site", attrib={"name": "insertion_tcp", "pos": f"0 0 {g.grasp_from_tip}",
                                          "quat": "0 1 0 0", "size": "0.001", "rgba": "0 0 0 0",
                                          "group": "1"})
@@ -251,8 +249,6 @@ class InsertionEnv(ManipulationEnv):
 
     def _add_wrist_cameras(self, robot, eef) -> None:
         """Two wrist cameras on the eef body, left/right of the part, looking at its tip."""
-        import xml.etree.ElementTree as ET
-
         g = self.geometry
         baseline = 0.055  # camera offset to each side, across the part's height axis (m)
         back = 0.06  # camera height above the eef point, towards the hand (m)
@@ -323,7 +319,6 @@ class InsertionEnv(ManipulationEnv):
             self._part_free_dof = int(m.jnt_dofadr[jid])
         if not hasattr(self, "_nominal_part_pos"):  # references are set up on every reset
             self._nominal_part_pos = m.body_pos[self._part_body].copy()
-            self._nominal_part_quat = m.body_quat[self._part_body].copy()
         self._badqacc0 = 0
 
     # ------------------------------------------------------------------ reset
@@ -392,7 +387,6 @@ class InsertionEnv(ManipulationEnv):
         if self.grasp == "fingers":  # let the fingers close on the part
             self._run_period(None, n=100)
         self._ft_bias_update()
-        self._ready = True
 
     # ------------------------------------------------------------------ stepping
     @property
