@@ -45,6 +45,7 @@ class EDPFConfig:
     minibatch_size: int = 512  # deck-steps per minibatch (each holds all N agents)
     learning_rate: float = 3e-4
     max_grad_norm: float = 0.5
+    normalize_advantage: bool = True  # per-minibatch advantage normalisation
     beta_p: float = 1.0
     beta_v: float = 0.5
     beta_i: float = 0.1
@@ -96,6 +97,8 @@ class EDPFConfig:
             isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 1
         ):
             raise ConfigError(f"torch_threads must be a positive integer or null, got {self.torch_threads!r}")
+        if not isinstance(self.normalize_advantage, bool):
+            raise ConfigError(f"normalize_advantage must be true or false, got {self.normalize_advantage!r}")
         if self.shared_reward not in ("team", "agent"):
             raise ConfigError(f"shared_reward={self.shared_reward!r}; allowed: team, agent")
         if self.w2 not in ("logits", "exact"):

@@ -225,14 +225,18 @@ class EDPFTrainer:
             perm = torch.randperm(n, generator=self.gen)
             for start in range(0, n - mb + 1, mb):
                 sample = flat[perm[start : start + mb]].clone()
-                for k in ("adv_shared", "adv_ind"):
-                    a = sample[k]
-                    sample[k] = (a - a.mean()) / (a.std() + 1e-8)
+                if cfg.normalize_advantage:
+                    for k in ("adv_shared", "adv_ind"):
+                        a = sample[k]
+                        sample[k] = (a - a.mean()) / (a.std() + 1e-8)
                 out = self.loss(sample)
                 total = out["loss_share"] + out["loss_indep"]
                 self.optim.zero_grad(set_to_none=True)
                 total.backward()
-                torch.nn.utils.clip_grad_norm_(self.agent.parameters(), cfg.max_grad_norm)
+                # clip each network on its own: one joint norm is dominated by the critic early on,
+                # which shrinks the actors' steps by orders of magnitude and then lets them jump
+                for net in (self.agent.shared, self.agent.critic, self.agent.indep):
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
                 self.optim.step()
                 self.regulator.update(float(out["d_batch"]))
                 for k, v in out.items():
