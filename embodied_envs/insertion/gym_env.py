@@ -58,6 +58,8 @@ class InsertionGymEnv(gym.Env):
         image_size: camera image height = width (84).
         success_detector: ``"geometric"`` (simulator truth) or ``"vision"`` (CNN on the
             stereo frames, weights shipped in ``insertion/weights``).
+        vision_consecutive: with the vision detector, success needs this many positive frames
+            in a row.
         horizon: time limit in policy steps.
         **kwargs: forwarded to :class:`~embodied_envs.insertion.env.InsertionEnv` (gains,
             randomisation ranges, pose noise, reward_config, ...); unknown names are errors.
@@ -67,7 +69,7 @@ class InsertionGymEnv(gym.Env):
 
     def __init__(self, task: str = "rj45", obs_mode: str = "pixels", render_mode: str | None = None,
                  frame_stack: int = 8, image_size: int = 84, success_detector: str = "geometric",
-                 horizon: int = 200, **kwargs) -> None:
+                 vision_consecutive: int = 2, horizon: int = 200, **kwargs) -> None:
         if task not in TASKS:
             raise ValueError(f"task={task!r} is not valid; allowed values: {sorted(TASKS)}")
         if obs_mode not in OBS_MODES:
@@ -78,6 +80,10 @@ class InsertionGymEnv(gym.Env):
         if success_detector not in SUCCESS_DETECTORS:
             raise ValueError(f"success_detector={success_detector!r} is not valid; allowed "
                              f"values: {list(SUCCESS_DETECTORS)}")
+        if not isinstance(vision_consecutive, (int, np.integer)) or vision_consecutive < 1:
+            raise ValueError(f"vision_consecutive={vision_consecutive!r} must be a positive integer")
+        self.vision_consecutive = int(vision_consecutive)
+        self._vision_streak = 0
         if not isinstance(frame_stack, (int, np.integer)) or frame_stack < 1:
             raise ValueError(f"frame_stack={frame_stack!r} must be a positive integer")
         if not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= 512:
@@ -86,7 +92,8 @@ class InsertionGymEnv(gym.Env):
         if bad:
             raise ValueError(f"unknown keyword argument(s) {bad} for InsertionGymEnv; allowed: "
                              f"task, obs_mode, render_mode, frame_stack, image_size, "
-                             f"success_detector, horizon, {', '.join(_SIM_KWARGS)}")
+                             f"success_detector, vision_consecutive, horizon, "
+                             f"{', '.join(_SIM_KWARGS)}")
         self.task, self.obs_mode, self.render_mode = task, obs_mode, render_mode
         self.frame_stack, self.image_size = int(frame_stack), int(image_size)
         self.success_detector = success_detector
@@ -174,9 +181,11 @@ class InsertionGymEnv(gym.Env):
         return obs
 
     def _vision_success(self, st) -> bool:
-        # classify the newest stereo pair (rendered for the detector in state mode)
+        # classify the newest stereo pair (rendered for the detector in state mode); success
+        # needs vision_consecutive positive frames in a row (debounce of one-frame early calls)
         frame = self._stereo[:, -1] if self._stereo is not None else self.renderer.render()
-        return bool(self._detector.predict(frame))
+        self._vision_streak = self._vision_streak + 1 if self._detector.predict(frame) else 0
+        return self._vision_streak >= self.vision_consecutive
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -185,6 +194,7 @@ class InsertionGymEnv(gym.Env):
         self.sim.rng = np.random.default_rng(int(self.np_random.integers(2**63 - 1)))
         self.sim.reset()
         self.planner.reset()
+        self._vision_streak = 0
         self._plan = self.planner.act()
         self._push(fill=True)
         obs = self._obs()

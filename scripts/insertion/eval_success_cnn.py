@@ -27,11 +27,12 @@ IDS = {"rj45": "embodied_envs/RJ45Insertion-v0", "sfp": "embodied_envs/SFPInsert
 SETTINGS = {"exact": dict(pose_noise=(0.0, 0.0), grasp_noise=0.0), "default_noise": {}}
 
 
-def evaluate(task: str, setting: str, episodes: int, first_seed: int) -> dict:
+def evaluate(task: str, setting: str, episodes: int, first_seed: int, consecutive: int) -> dict:
     """Episode-level outcome counts for one task/setting."""
-    env = gym.make(IDS[task], obs_mode="pixels", success_detector="vision", **SETTINGS[setting])
+    env = gym.make(IDS[task], obs_mode="pixels", success_detector="vision",
+                   vision_consecutive=consecutive, **SETTINGS[setting])
     counts = {"correct": 0, "false_termination": 0, "miss": 0, "true_negative": 0}
-    delays = []
+    delays, lx_false = [], []
     for seed in range(first_seed, first_seed + episodes):
         obs, _ = env.reset(seed=seed)
         first_geo = None
@@ -49,11 +50,14 @@ def evaluate(task: str, setting: str, episodes: int, first_seed: int) -> dict:
                 delays.append(t - first_geo)
             else:
                 counts["false_termination"] += 1
+                lx_false.append(info["l_x"] * 1e3)
         else:
             counts["miss" if first_geo is not None else "true_negative"] += 1
     env.close()
     return {"task": task, "setting": setting, "episodes": episodes, "first_seed": first_seed,
-            **counts, "mean_delay_steps": float(np.mean(delays)) if delays else None}
+            "vision_consecutive": consecutive, **counts,
+            "mean_delay_steps": float(np.mean(delays)) if delays else None,
+            "l_x_mm_at_false_terminations": [round(v, 2) for v in lx_false]}
 
 
 def main() -> None:
@@ -61,9 +65,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=200_000)
+    ap.add_argument("--consecutive", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--out", default="benchmarks/results/insertion_success_cnn_episodes.json")
     args = ap.parse_args()
-    rows = [evaluate(t, s, args.episodes, args.first_seed) for t in IDS for s in SETTINGS]
+    rows = [evaluate(t, s, args.episodes, args.first_seed, k)
+            for k in args.consecutive for t in IDS for s in SETTINGS]
     for r in rows:
         print(r)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
