@@ -5,6 +5,7 @@ Measures, in one run on this machine:
 * the batched core (:class:`DeckCore`): ``step`` (which also writes local views, proprioception
   and action masks) plus ``state()`` for the centralised critic, random actions, for
   B in {1, 64, 1024} and N in {2, 4, 8, 16, 64};
+* the TorchRL view (``DeckSwarmTorchEnv``, ``step_and_maybe_reset``) at B in {64, 1024}, N = 8;
 * the single-deck PettingZoo view (``DeckSwarmParallelEnv``), dict in / dicts out, per N;
 * RWARE ``rware-small-8ag-v2`` with random actions, the anchor.
 
@@ -81,6 +82,26 @@ def bench_pettingzoo(n: int, seconds: float) -> float:
     return steps * n / dt
 
 
+def bench_torchrl(b: int, n: int, seconds: float) -> float:
+    import torch
+
+    from embodied_envs.deck import DeckSwarmTorchEnv
+
+    env = DeckSwarmTorchEnv(num_envs=b, num_agents=n, seed=0, layout=layout_for(n))
+    td = env.reset()
+    acts = torch.randint(0, 8, (16, b, n), generator=torch.Generator().manual_seed(0))
+    k = [0]
+
+    def one() -> None:
+        nonlocal td
+        td.set(("agents", "action"), acts[k[0] % 16])
+        _, td = env.step_and_maybe_reset(td)
+        k[0] += 1
+
+    steps, dt = _timed(one, seconds)
+    return steps * b * n / dt
+
+
 def bench_rware(seconds: float) -> float:
     import gymnasium as gym
     import rware  # noqa: F401  (registers the ids)
@@ -121,6 +142,11 @@ def main() -> None:
     core_rows.append({"view": "core, frame_stack=4", "B": 1024, "N": 8, "layout": "small",
                       "agent_steps_per_s": stack_rate, "ratio_to_rware": stack_rate / rware_rate})  # fmt: skip
     print(f"{'core K=4':<12}{1024:>6}{8:>5}{'small':>8}{stack_rate:>16,.0f}{stack_rate / rware_rate:>10.1f}")
+    for b in (64, 1024):
+        rate = bench_torchrl(b, 8, args.seconds)
+        core_rows.append({"view": "torchrl", "B": b, "N": 8, "layout": "small",
+                          "agent_steps_per_s": rate, "ratio_to_rware": rate / rware_rate})  # fmt: skip
+        print(f"{'torchrl':<12}{b:>6}{8:>5}{'small':>8}{rate:>16,.0f}{rate / rware_rate:>10.1f}")
     pz_rows = []
     for n in AGENTS:
         rate = bench_pettingzoo(n, args.seconds)
@@ -129,7 +155,9 @@ def main() -> None:
         print(f"{'pettingzoo':<12}{1:>6}{n:>5}{layout_for(n):>8}{rate:>16,.0f}{rate / rware_rate:>10.1f}")
 
     def pick(rows, b, n):
-        return next(r["agent_steps_per_s"] for r in rows if r["B"] == b and r["N"] == n)
+        return next(
+            r["agent_steps_per_s"] for r in rows if r["B"] == b and r["N"] == n and r["view"] in ("core", "pettingzoo")
+        )
 
     targets = {
         "core_B1024_N8_ge_1e6": pick(core_rows, 1024, 8) >= 1e6,
