@@ -15,7 +15,7 @@ default:
   max_grad_norm: 0.5
   beta_p: 1.0
   beta_v: 0.5
-  beta_i: 0.1
+  beta_i: 0.0   # L_valid off: with action masks it suppressed load/unload everywhere (docs/edpf_bdr.md)
   beta_e: 0.01
   beta_d: 0.1
   diversity_control: target

@@ -48,7 +48,7 @@ class EDPFConfig:
     normalize_advantage: bool = True  # per-minibatch advantage normalisation
     beta_p: float = 1.0
     beta_v: float = 0.5
-    beta_i: float = 0.1
+    beta_i: float = 0.0  # L_valid weight; >0 suppresses rarely-valid actions (load/unload), see docs
     beta_e: float = 0.01
     beta_d: float = 0.1
     shared_reward: str = "team"  # "team": the paper's team reward; "agent": per-agent, BenchMARL-style
