@@ -127,6 +127,7 @@ class IndividualPolicies(nn.Module):
         self.project = AgentConv2d(n_agents, c, conv_hidden, 3, stride=2)
         self.convlstm = AgentConvLSTMCell(n_agents, conv_hidden, conv_hidden)
         hp, wp = (h + 1) // 2, (w + 1) // 2
+        self.project_hw = (hp, wp)
         self.encode = AgentLinear(n_agents, conv_hidden * hp * wp, feature_dim)
         self.lstm = AgentLSTMCell(n_agents, feature_dim + proprio_dim, lstm_hidden)
         self.policy_head = AgentLinear(n_agents, lstm_hidden, n_actions)
@@ -136,10 +137,14 @@ class IndividualPolicies(nn.Module):
             self.policy_head.bias.zero_()
 
     def forward(self, view: torch.Tensor, proprio: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        m, n, k_frames = view.shape[:3]
+        # the projection does not depend on the recurrence: all K frames in one grouped conv
+        frames = view.transpose(1, 2).reshape(m * k_frames, n, *view.shape[3:])
+        projected = torch.relu(self.project(frames)).reshape(m, k_frames, n, -1, *self.project_hw)
         conv_state = None
         lstm_state = None
-        for k in range(view.shape[2]):
-            conv_state = self.convlstm(torch.relu(self.project(view[:, :, k])), conv_state)
+        for k in range(k_frames):
+            conv_state = self.convlstm(projected[:, k], conv_state)
             feat = torch.relu(self.encode(conv_state[0].flatten(start_dim=2)))
             lstm_state = self.lstm(torch.cat([feat, proprio], dim=-1), lstm_state)
         out = lstm_state[0]
