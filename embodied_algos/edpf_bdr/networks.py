@@ -46,9 +46,10 @@ class AgentConv2d(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         m, n, c, h, w = x.shape
-        y = F.conv2d(
-            x.reshape(m, n * c, h, w), self.weight, self.bias, self.stride, self.padding, groups=n
-        )
+        # oneDNN's grouped convolution is ~5x faster on the CPU in channels-last layout
+        x = x.reshape(m, n * c, h, w).contiguous(memory_format=torch.channels_last)
+        weight = self.weight.contiguous(memory_format=torch.channels_last)
+        y = F.conv2d(x, weight, self.bias, self.stride, self.padding, groups=n)
         return y.reshape(m, n, self.out_channels, *y.shape[-2:])
 
 
