@@ -23,9 +23,9 @@ import json
 import platform
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
+from results_io import write_json
 
 from embodied_envs.deck import DeckCore, DeckSwarmParallelEnv
 
@@ -174,10 +174,7 @@ def main() -> None:
         "pettingzoo": pz_rows,
         "targets_met": targets,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {out}")
+    write_json(result, args.out)
 
 
 if __name__ == "__main__":

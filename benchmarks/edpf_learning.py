@@ -17,9 +17,10 @@ Writes JSON with the curve (frames, minutes, success, reward, collisions, D_curr
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
+
+from results_io import write_json
 
 import embodied_algos  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
 from embodied_algos.edpf_bdr.config import build_config
@@ -87,8 +88,7 @@ def main() -> None:
             "budget_minutes": args.minutes, "target_success": args.target, "paper_success": 0.95,
             "reached_target": reached, "curve": curve,
         }  # fmt: skip
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(result, indent=2, default=float))
+        write_json(result, args.out)
         if reached is not None or elapsed >= budget:
             break
     print(f"wrote {args.out}; target reached: {reached}")

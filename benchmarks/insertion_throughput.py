@@ -20,17 +20,16 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
-import json
 import os
 import platform
 import pstats
 import time
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+from results_io import write_json  # noqa: E402
 
 import embodied_envs  # noqa: E402,F401
 
@@ -170,10 +169,7 @@ def main() -> None:
         prof = profile_state(args.tasks[0], 200)
         print(prof)
         result["profile_top"] = prof
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {out}")
+    write_json(result, args.out)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,6 @@ Prints both rates and the ratio ``edpf_bdr / mappo`` (target >= 0.7) and writes 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -48,6 +47,7 @@ from typing import Any
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch  # noqa: E402
+from results_io import write_json  # noqa: E402
 
 from embodied_algos.benchmarl_baselines import IterationTimer, train_baseline  # noqa: E402
 from embodied_algos.edpf_bdr.config import EDPFConfig  # noqa: E402
@@ -219,9 +219,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     print(f"edpf_bdr {edpf:.1f} frames/s, BenchMARL mappo {mappo:.1f} frames/s, "
           f"ratio {ratio:.3f} (target >= {TARGET_RATIO})")  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {args.out}")
+    write_json(result, args.out)
     return result
 
 
