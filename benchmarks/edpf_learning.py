@@ -23,6 +23,7 @@ from pathlib import Path
 from results_io import write_json
 
 import embodied_algos  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
+from embodied_algos.cli import parse_kv_pairs
 from embodied_algos.edpf_bdr.config import build_config
 from embodied_algos.edpf_bdr.trainer import GROUP, EDPFTrainer
 from embodied_algos.evaluation import evaluate_deck
@@ -43,9 +44,11 @@ def main() -> None:
     parser.add_argument("--torch-threads", type=int, default=None)
     parser.add_argument("--log-dir", default="logs/benchmarks/edpf_learning")
     parser.add_argument("--out", default="benchmarks/results/edpf_learning.json")
+    parser.add_argument("-params", "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE")
     args = parser.parse_args()
 
-    params = {"D_target": args.d_target, "torch_threads": args.torch_threads}
+    params = {"D_target": args.d_target, "torch_threads": args.torch_threads,
+              **parse_kv_pairs(args.hyperparams, flag="-params")}  # fmt: skip
     cfg = build_config(ZOO, DECK_ENV_ID, params, {"num_agents": args.agents, "layout": "small"}, 10**9)
     trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=args.log_dir, progress=False)
     env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
@@ -85,6 +88,7 @@ def main() -> None:
             reached = {"frames": trainer.frames, "minutes": point["minutes"]}
         result = {
             "env_id": DECK_ENV_ID, "env_kwargs": env_kwargs, "D_target": args.d_target, "seed": args.seed,
+            "hyperparams": params, "command": "python benchmarks/edpf_learning.py " + " ".join(sys.argv[1:]),
             "budget_minutes": args.minutes, "target_success": args.target, "paper_success": 0.95,
             "reached_target": reached, "curve": curve,
         }  # fmt: skip
