@@ -17,6 +17,7 @@ Writes JSON with the curve (frames, minutes, success, reward, collisions, D_curr
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
