@@ -51,7 +51,10 @@ def parse_kv_pairs(pairs: Sequence[str] | None, flag: str = "--env-kwargs") -> d
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="embodied", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="embodied",
+        description="embodied-rl: roll out, train, evaluate and export agents for embodied robots",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     ro = sub.add_parser("rollout", help="run a random or heuristic policy and report metrics")
     ro.add_argument("--env", default=DECK_ENV_ID, help=f"env id (default {DECK_ENV_ID})")
@@ -115,6 +118,8 @@ def next_run_dir(log_folder: str | Path, algo: str, env_id: str) -> Path:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``embodied train``: EDPF-BDR on our trainer, baselines on BenchMARL's own Experiment."""
+    from embodied_algos.edpf_bdr.config import ConfigError
+
     _check_deck_env(args.env)
     env_kwargs = parse_kv_pairs(args.env_kwargs)
     params = parse_kv_pairs(args.hyperparams, flag="-params")
@@ -144,6 +149,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     env_kwargs = {**conf_values.pop("env_kwargs", {}), **env_kwargs}
     n = args.n_timesteps or conf_values.pop("n_timesteps", 500_000)
     conf_values.pop("n_timesteps", None)
+    from embodied_algos.benchmarl_baselines import allowed_hyperparams
+
+    unknown = [k for k in {**conf_values, **params} if k not in allowed_hyperparams(args.algo)]
+    if unknown:
+        raise ConfigError(
+            f"unknown {args.algo} hyperparameter(s) {unknown}; allowed: {', '.join(allowed_hyperparams(args.algo))}"
+        )
     run_dir = next_run_dir(args.log_folder, args.algo, args.env)
     train_baseline(args.algo, env_kwargs, n_timesteps=n, seed=args.seed, log_dir=run_dir,
                    hyperparams={**conf_values, **params}, progress=not args.no_progress)  # fmt: skip

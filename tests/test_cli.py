@@ -45,3 +45,15 @@ def test_bad_env_kwarg_exits_with_message():
     )
     assert proc.returncode == 2
     assert "did you mean 'num_agents'" in proc.stderr
+
+
+def test_baseline_unknown_hyperparam_is_a_clear_error(capsys):
+    assert main(["train", "--algo", "mappo", "-n", "10", "-params", "lrr:0.1"]) == 2
+    assert "unknown mappo hyperparameter(s) ['lrr']" in capsys.readouterr().err
+
+
+def test_edpf_unknown_yaml_key_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "bad.yml"
+    bad.write_text("default:\n  D_targt: 1.0\n")
+    assert main(["train", "--algo", "edpf_bdr", "--conf-file", str(bad), "-n", "10"]) == 2
+    assert "unknown key 'D_targt' (did you mean 'D_target'?)" in capsys.readouterr().err
