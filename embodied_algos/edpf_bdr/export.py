@@ -97,15 +97,6 @@ def export_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     """Export the robots' decentralised policies of an ``embodied train --algo edpf_bdr`` run."""
     from embodied_algos.edpf_bdr.trainer import load_run_agent
 
-    agent, cfg, lam, env_kwargs = load_run_agent(run_dir)
-    view_shape = (cfg.frame_stack, *agent_view_shape(env_kwargs))
-    return export_policies(agent, lam, cfg, view_shape, out or Path(run_dir) / "decentralised_policies.pt")
-
-
-def agent_view_shape(env_kwargs: dict) -> tuple[int, int, int]:
-    """``(C, h, w)`` of one view frame for these deck kwargs."""
-    from embodied_envs.deck.config import DeckConfig
-    from embodied_envs.deck.observations import NUM_CHANNELS
-
-    r = DeckConfig.from_kwargs(**{k: v for k, v in env_kwargs.items() if k != "frame_stack"}).view_radius
-    return (NUM_CHANNELS, 2 * r + 1, 2 * r + 1)
+    agent, cfg, lam, _ = load_run_agent(run_dir)
+    out = out or Path(run_dir) / "decentralised_policies.pt"
+    return export_policies(agent, lam, cfg, agent.view_shape, out)

@@ -25,7 +25,7 @@ from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from embodied_algos.edpf_bdr.config import EDPFConfig
 from embodied_algos.edpf_bdr.diversity import DiversityRegulator, pairwise_exact_w2
-from embodied_algos.edpf_bdr.fusion import fuse, log_prob, masked_probs
+from embodied_algos.edpf_bdr.fusion import fuse, log_prob
 from embodied_algos.edpf_bdr.loss import EDPFLoss
 from embodied_algos.edpf_bdr.networks import CentralCritic, IndividualPolicies, SharedActor
 from embodied_envs.deck.core import NUM_ACTIONS
@@ -52,6 +52,7 @@ class EDPFAgent(torch.nn.Module):
     def __init__(self, cfg: EDPFConfig, n_agents: int, view_shape: tuple[int, int, int, int],
                  state_dim: int) -> None:  # fmt: skip
         super().__init__()
+        self.view_shape = tuple(view_shape)
         self.shared = SharedActor(view_shape, NUM_PROPRIO, NUM_ACTIONS, hidden=cfg.shared_hidden)
         self.critic = CentralCritic(state_dim, hidden=cfg.critic_hidden,
                                     n_values=n_agents if cfg.shared_reward == "agent" else 1)  # fmt: skip
@@ -217,7 +218,6 @@ class EDPFTrainer:
         keys = ("view", "proprio", "mask", "action", "old_logp", "lam", "state", "adv_shared",
                 "ret_shared", "adv_ind", "ret_ind")  # fmt: skip
         flat = flat.select(*keys)
-        old_probs = None
         logs: dict[str, list[float]] = {}
         n = flat.batch_size[0]
         mb = min(cfg.minibatch_size, n)
@@ -252,7 +252,6 @@ class EDPFTrainer:
             # sample-based KL(old || new) estimator (Schulman's k3), non-negative
             ratio = torch.exp(new_logp - probe["old_logp"])
             kl = ((ratio - 1) - torch.log(ratio)).mean()
-            old_probs = masked_probs(i_logits[:16], probe["mask"][:16])
         out = {k: float(np.mean(v)) for k, v in logs.items()}
         out["kl_final"] = float(kl)
         if self.cfg.w2 == "exact" or self.iteration % 10 == 0:
@@ -260,7 +259,6 @@ class EDPFTrainer:
                 self.agent.indep.evaluate_all_on(probe["view"][:16, 0], probe["proprio"][:16, 0])
                 .softmax(-1).detach().numpy()
             )
-        del old_probs
         return out
 
     # ------------------------------------------------------------------ loop
