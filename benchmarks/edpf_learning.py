@@ -46,11 +46,13 @@ def main() -> None:
     parser.add_argument("--log-dir", default="logs/benchmarks/edpf_learning")
     parser.add_argument("--out", default="benchmarks/results/edpf_learning.json")
     parser.add_argument("-params", "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE")
+    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE",
+                        help="extra deck kwargs, e.g. shaping:5.0")
     args = parser.parse_args()
 
     params = {"D_target": args.d_target, "torch_threads": args.torch_threads,
               **parse_kv_pairs(args.hyperparams, flag="-params")}  # fmt: skip
-    cfg = build_config(ZOO, DECK_ENV_ID, params, {"num_agents": args.agents, "layout": "small"}, 10**9)
+    cfg = build_config(ZOO, DECK_ENV_ID, params, {"num_agents": args.agents, "layout": "small", **parse_kv_pairs(args.env_kwargs, flag="--env-kwargs")}, 10**9)
     trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=args.log_dir, progress=False)
     env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
     chunk = cfg.num_envs * cfg.rollout_len
