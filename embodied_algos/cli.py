@@ -9,10 +9,18 @@ Subcommands (flags follow rl_zoo3's spelling)::
                    [--log-folder logs] [--env-kwargs k:v ...] [-params k:v ...] [--resume RUN_DIR]
     embodied eval --algo ALGO --env ID --folder RUN_DIR [--n-episodes K] [--seed S] [--json PATH]
     embodied export --folder RUN_DIR [--out PATH]
+    embodied train --algo residual_sac|sac|... --env embodied_envs/RJ45InsertionState-v0 [rl_zoo3 flags]
+    embodied enjoy --algo residual_sac --env ID -f LOG_FOLDER [rl_zoo3 enjoy flags]
+    embodied record-video --algo residual_sac --env ID -f LOG_FOLDER [rl_zoo3 record_video flags]
+    embodied eval --algo residual_sac|sac|planner --env INSERTION_ID [--folder RUN_DIR] [--n-episodes K]
+    embodied pretrain-encoders --env INSERTION_ID [--episodes K] [--epochs E] [--out PATH]
 
 ``rollout`` runs a scripted or random policy, prints the episode metrics and writes a GIF/MP4.
 ``train`` writes a run folder ``<log-folder>/<algo>/<EnvName>_<k>``; ``eval`` reports success rate,
 reward and collisions with 95 % confidence intervals and writes them to ``<run>/eval.json``.
+Any ``--algo`` that is not a deck algorithm (``residual_sac``, ``sac``, ``tqc``, ...) is trained by
+rl_zoo3's own ``train`` (:mod:`embodied_algos.zoo`), so all of rl_zoo3's flags work; ``enjoy`` and
+``record-video`` hand over to rl_zoo3 the same way.
 """
 
 from __future__ import annotations
@@ -31,6 +39,9 @@ from embodied_envs.registration import DECK_ENV_ID
 
 POLICIES = ("random", "heuristic")
 DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
+INSERTION_EVAL_ALGOS = ("residual_sac", "sac", "planner")
+#: subcommands handed over to rl_zoo3 with their flags untouched
+ZOO_SCRIPTS = {"enjoy": "enjoy", "record-video": "record_video"}
 #: the zoo configs next to the package (an editable install or a source checkout)
 ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
 
@@ -71,8 +82,12 @@ def _build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     ro.set_defaults(func=cmd_rollout)
 
-    tr = sub.add_parser("train", help="train an agent (EDPF-BDR or a BenchMARL baseline)")
-    tr.add_argument("--algo", required=True, choices=DECK_ALGOS)
+    tr = sub.add_parser("train", help="train an agent (EDPF-BDR, a BenchMARL baseline, or any rl_zoo3 algorithm)",
+                        epilog="Any other --algo (residual_sac, sac, tqc, ...) runs rl_zoo3's own train with the "
+                               "flags as given (see 'embodied train --algo residual_sac --help'); the conf file "
+                               "defaults to zoo_configs/<algo>.yml.")
+    tr.add_argument("--algo", required=True, choices=DECK_ALGOS,
+                    help="deck algorithms here; any other --algo goes to rl_zoo3")
     tr.add_argument("--env", default=DECK_ENV_ID)
     tr.add_argument("--conf-file", default=None, help="zoo-style YAML (default zoo_configs/<algo>.yml)")
     tr.add_argument("-n", "--n-timesteps", type=int, default=None, help="training frames")
@@ -85,10 +100,14 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("eval", help="evaluate a trained run folder")
-    ev.add_argument("--algo", required=True, choices=DECK_ALGOS)
+    ev.add_argument("--algo", required=True, choices=DECK_ALGOS + INSERTION_EVAL_ALGOS)
     ev.add_argument("--env", default=DECK_ENV_ID)
-    ev.add_argument("--folder", required=True, help="the run folder written by 'embodied train'")
-    ev.add_argument("--n-episodes", type=int, default=20)
+    ev.add_argument("--folder", default=None, help="the run folder written by 'embodied train' (not for planner)")
+    ev.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE",
+                    help="insertion only: override the run's env kwargs (e.g. pose_noise:[0.003,0.052])")
+    ev.add_argument("--model", default="best", choices=("best", "last"),
+                    help="insertion runs: best_model.zip (default) or the final model")
+    ev.add_argument("--n-episodes", type=int, default=None, help="episodes (default 20 deck, 100 insertion)")
     ev.add_argument("--seed", type=int, default=10_000)
     ev.add_argument("--stochastic", action="store_true", help="sample actions instead of argmax")
     ev.add_argument("--json", default=None, help="output JSON (default <folder>/eval.json)")
@@ -98,6 +117,21 @@ def _build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--folder", required=True)
     ex.add_argument("--out", default=None, help="default <folder>/decentralised_policies.pt")
     ex.set_defaults(func=cmd_export)
+
+    pe = sub.add_parser("pretrain-encoders",
+                        help="collect planner rollouts and pretrain the force/torque and proprioception autoencoders")
+    pe.add_argument("--env", required=True, help="an insertion env id")
+    pe.add_argument("--episodes", type=int, default=20)
+    pe.add_argument("--epochs", type=int, default=30)
+    pe.add_argument("--batch-size", type=int, default=256)
+    pe.add_argument("--lr", type=float, default=1e-3)
+    pe.add_argument("--seed", type=int, default=0)
+    pe.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+    pe.add_argument("--out", default=None, help="weights file (default logs/encoders/<EnvName>.pt)")
+    pe.add_argument("--no-progress", action="store_true")
+    pe.set_defaults(func=cmd_pretrain_encoders)
+    for name in ZOO_SCRIPTS:
+        sub.add_parser(name, add_help=False, help=f"rl_zoo3's {ZOO_SCRIPTS[name]} (all of its flags)")
     return parser
 
 
@@ -190,7 +224,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     """``embodied eval``: episodes with confidence intervals, printed and written to JSON."""
     from embodied_algos.evaluation import evaluate_deck
 
+    if args.algo in INSERTION_EVAL_ALGOS:
+        return _eval_insertion(args)
     _check_deck_env(args.env)
+    if args.folder is None:
+        raise SystemExit(f"--folder is required for --algo {args.algo}")
+    args.n_episodes = args.n_episodes or 20
     folder = Path(args.folder)
     if not folder.is_dir():
         raise SystemExit(f"--folder {folder} does not exist")
@@ -209,6 +248,43 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for name in ("success_rate", "cumulative_reward_mean", "collisions"):
         m = result["metrics"][name]
         print(f"{name:>24}: {m['mean']:.3f}  (95% CI {m['ci95_low']:.3f} .. {m['ci95_high']:.3f}, n={m['n']})")
+    print(f"wrote {out}")
+    return 0
+
+
+def _eval_insertion(args: argparse.Namespace) -> int:
+    from embodied_algos.residual_sac.evaluation import evaluate_insertion
+    from embodied_algos.residual_sac.runs import load_zoo_run
+
+    env_kwargs = parse_kv_pairs(args.env_kwargs)
+    if args.algo == "planner":
+        policy: Any = "planner"
+        out = Path(args.json) if args.json else Path("logs") / "planner" / f"{args.env.split('/')[-1]}_eval.json"
+    else:
+        if args.folder is None:
+            raise SystemExit(f"--folder is required for --algo {args.algo}")
+        policy, run_kwargs = load_zoo_run(args.folder, args.algo, args.env, which=args.model)
+        env_kwargs = {**run_kwargs, **env_kwargs}
+        out = Path(args.json) if args.json else Path(args.folder) / "eval.json"
+    result = evaluate_insertion(policy, args.env, env_kwargs, n_episodes=args.n_episodes or 100,
+                                seed=args.seed, algo=args.algo, deterministic=not args.stochastic, out=out)
+    for name in ("success", "return", "mean_q", "peak_force"):
+        m = result["metrics"][name]
+        lo, hi = (m["wilson95_low"], m["wilson95_high"]) if name == "success" else (m["ci95_low"], m["ci95_high"])
+        print(f"{name:>12}: {m['mean']:.3f}  (95% CI {lo:.3f} .. {hi:.3f}, n={m['n']})")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_pretrain_encoders(args: argparse.Namespace) -> int:
+    """``embodied pretrain-encoders``: planner rollouts -> causal-conv autoencoders -> weights."""
+    from embodied_algos.residual_sac.pretrain import pretrain_encoders
+
+    out = Path(args.out) if args.out else Path("logs") / "encoders" / f"{args.env.split('/')[-1]}.pt"
+    metrics = pretrain_encoders(args.env, out, n_episodes=args.episodes, epochs=args.epochs,
+                                batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                                env_kwargs=parse_kv_pairs(args.env_kwargs), progress=not args.no_progress)
+    print(json.dumps(metrics, indent=2, default=str))
     print(f"wrote {out}")
     return 0
 
@@ -267,8 +343,17 @@ def _fmt(v: Any) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``embodied`` console script."""
     from embodied_algos.edpf_bdr.config import ConfigError
+    from embodied_algos.zoo import ZooConfigError
     from embodied_envs.deck import DeckConfigError, MapError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    zoo_script = _zoo_script(argv)
+    if zoo_script is not None:
+        try:
+            return _run_zoo(zoo_script, argv[1:])
+        except ZooConfigError as err:
+            print(f"embodied {argv[0]}: error: {err}", file=sys.stderr)
+            return 2
     args = _build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
@@ -276,6 +361,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         # configuration mistakes (unknown kwarg, bad value) end with their message, not a trace
         print(f"embodied {args.command}: error: {err}", file=sys.stderr)
         return 2
+
+
+def _zoo_script(argv: list[str]) -> str | None:
+    """The rl_zoo3 script that handles ``argv``, or None when it is ours."""
+    if not argv:
+        return None
+    if argv[0] in ZOO_SCRIPTS:
+        return ZOO_SCRIPTS[argv[0]]
+    if argv[0] == "train":
+        from embodied_algos.zoo import _flag_value
+
+        algo = _flag_value(argv[1:], "--algo")
+        if algo is not None and algo not in DECK_ALGOS:
+            return "train"
+    return None
+
+
+def _run_zoo(script: str, argv: list[str]) -> int:
+    from embodied_algos.zoo import run_zoo
+
+    return run_zoo(script, argv)
 
 
 if __name__ == "__main__":

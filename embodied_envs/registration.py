@@ -12,6 +12,13 @@ INSERTION_ENV_IDS = {
     "embodied_envs/RJ45Insertion-v0": "rj45",
     "embodied_envs/SFPInsertion-v0": "sfp",
 }
+#: the same tasks with ``obs_mode="state"`` as the registered default (privileged pose instead of
+#: the stereo cameras; nothing is rendered), so that a zoo YAML can key a CPU-minutes
+#: configuration by env id, like Gymnasium's ``-ram`` variants of the Atari games
+INSERTION_STATE_ENV_IDS = {
+    "embodied_envs/RJ45InsertionState-v0": "rj45",
+    "embodied_envs/SFPInsertionState-v0": "sfp",
+}
 
 
 def register_deck() -> None:
@@ -27,15 +34,17 @@ def register_deck() -> None:
 
 
 def register_insertion() -> None:
-    """Register the two connector-insertion tasks in Gymnasium's registry."""
+    """Register the two connector-insertion tasks (pixel and state variants) in Gymnasium's registry."""
     import gymnasium as gym
 
-    for env_id, task in INSERTION_ENV_IDS.items():
+    variants = [(env_id, {"task": task}) for env_id, task in INSERTION_ENV_IDS.items()]
+    variants += [(env_id, {"task": task, "obs_mode": "state"}) for env_id, task in INSERTION_STATE_ENV_IDS.items()]
+    for env_id, kwargs in variants:
         if env_id not in gym.registry:
             gym.register(
                 id=env_id,
                 entry_point="embodied_envs.insertion.gym_env:InsertionGymEnv",
-                kwargs={"task": task},
+                kwargs=kwargs,
                 # The env truncates itself at its own ``horizon``; Gymnasium's TimeLimit is not
                 # added so the two limits can never disagree.
                 max_episode_steps=None,

@@ -1,0 +1,89 @@
+"""The residual blend ``a_u = (1 - beta) a_p + beta a_t`` and its beta schedules.
+
+``a_p`` is the planner's action (``obs["plan_action"]``), ``a_t`` the SAC action, and ``beta``
+either a constant or a function of the planner's contact phase (``obs["contact_phase"]``: 0 in
+free space, 1 in contact). The paper's values are the defaults: ``beta = 0`` in free space and
+``beta = 0.7`` in contact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+BETA_MODES = ("constant", "phase")
+PLAN_KEY = "plan_action"
+PHASE_KEY = "contact_phase"
+
+
+@dataclass(frozen=True)
+class BetaSchedule:
+    """How much of the executed action comes from the RL policy.
+
+    Args:
+        mode: ``"phase"`` (``free`` in free space, ``contact`` in contact) or ``"constant"``
+            (``value`` everywhere).
+        value: the constant beta (``mode="constant"``).
+        free: beta in free space (``mode="phase"``).
+        contact: beta in contact (``mode="phase"``).
+    """
+
+    mode: str = "phase"
+    value: float = 0.7
+    free: float = 0.0
+    contact: float = 0.7
+
+    def __post_init__(self) -> None:
+        if self.mode not in BETA_MODES:
+            raise ValueError(f"beta mode {self.mode!r} is not valid; allowed: {list(BETA_MODES)}")
+        for name in ("value", "free", "contact"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not 0.0 <= float(v) <= 1.0:
+                raise ValueError(f"beta {name}={v!r} must be a number in [0, 1]")
+
+    @classmethod
+    def from_spec(cls, beta: BetaSchedule | float | str | dict[str, Any]) -> BetaSchedule:
+        """Build a schedule from a number (constant), ``"phase"``, ``"constant"`` or a dict."""
+        if isinstance(beta, BetaSchedule):
+            return beta
+        if isinstance(beta, bool):
+            raise ValueError(f"beta={beta!r} is not valid; give a number in [0, 1], 'phase' or a dict")
+        if isinstance(beta, (int, float, np.floating)):
+            return cls(mode="constant", value=float(beta))
+        if isinstance(beta, str):
+            return cls(mode=beta)
+        if isinstance(beta, dict):
+            allowed = {"mode", "value", "free", "contact"}
+            unknown = sorted(set(beta) - allowed)
+            if unknown:
+                raise ValueError(f"unknown beta key(s) {unknown}; allowed: {sorted(allowed)}")
+            return cls(**beta)
+        raise ValueError(f"beta={beta!r} is not valid; give a number in [0, 1], 'phase' or a dict")
+
+    def __call__(self, contact_phase: np.ndarray | int) -> np.ndarray:
+        """Beta for each contact phase (same shape as ``contact_phase``)."""
+        phase = np.asarray(contact_phase)
+        if self.mode == "constant":
+            return np.full(phase.shape, self.value, np.float32)
+        return np.where(phase.astype(bool), self.contact, self.free).astype(np.float32)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form (for logs and configs)."""
+        return asdict(self)
+
+
+def blend(observation: dict[str, Any], rl_action: np.ndarray, schedule: BetaSchedule) -> np.ndarray:
+    """``(1 - beta) a_p + beta a_t`` for one observation or a batch of them.
+
+    ``rl_action`` is ``(6,)`` with an unbatched observation or ``(n, 6)`` with a batched one;
+    the result has the same shape and dtype.
+    """
+    if not isinstance(observation, dict) or PLAN_KEY not in observation or PHASE_KEY not in observation:
+        keys = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
+        raise ValueError(f"ResidualSAC needs dict observations with {PLAN_KEY!r} and {PHASE_KEY!r}; got {keys}")
+    a_t = np.asarray(rl_action)
+    a_p = np.asarray(observation[PLAN_KEY], dtype=a_t.dtype).reshape(a_t.shape)
+    beta = schedule(np.asarray(observation[PHASE_KEY]).reshape(a_t.shape[:-1])).astype(a_t.dtype)[..., None]
+    return (1.0 - beta) * a_p + beta * a_t

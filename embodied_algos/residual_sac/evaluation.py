@@ -1,0 +1,115 @@
+"""Seeded evaluation of insertion policies: success rate, return, mean Q, with intervals.
+
+The JSON has the same layout as the deck's (:func:`embodied_algos.evaluation.evaluate_deck`):
+``algo, env_id, env_kwargs, n_episodes, seed, metrics{name: {mean, std, ci95_low, ci95_high, n}},
+episodes[...]``. Episode ``k`` is reset with seed ``seed + k``, so two policies evaluated with the
+same seed meet the same receptacle poses, grasp offsets, frictions and estimate errors.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from tqdm.auto import tqdm
+
+import embodied_envs  # noqa: F401  (registers the ids)
+from embodied_algos.evaluation import confidence_interval
+
+InsertionPolicy = Callable[[dict[str, np.ndarray]], np.ndarray]
+EPISODE_METRICS = ("success", "return", "steps", "peak_force", "sim_diverged", "mean_q")
+
+
+def planner_policy(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """The planner alone: execute ``a_p``."""
+    return np.asarray(obs["plan_action"], dtype=np.float32)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a success proportion (sane near 0 and 1, unlike the t interval)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return centre - half, centre + half
+
+
+@th.no_grad()
+def mean_q(model: Any, obs: dict[str, np.ndarray], rl_action: np.ndarray) -> float:
+    """``min(Q1, Q2)(s, a_t)`` of an SB3 SAC-family model for one observation."""
+    policy = model.policy
+    obs_t, _ = policy.obs_to_tensor(obs)
+    act = th.as_tensor(policy.scale_action(np.asarray(rl_action))[None], device=policy.device, dtype=th.float32)
+    qs = policy.critic(obs_t, act)
+    return float(th.min(th.cat(qs, dim=1)).item())
+
+
+def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: dict[str, Any] | None = None,
+                       n_episodes: int = 100, seed: int = 100_000, algo: str = "", deterministic: bool = True,
+                       out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
+    """Run ``n_episodes`` seeded episodes of ``policy`` and summarise them.
+
+    Args:
+        policy: ``"planner"``, a callable ``obs -> action``, or an SB3 model (its ``predict``
+            is the executed action; for a SAC-family model the mean Q of the critic on the
+            SAC action is recorded too).
+        env_id: a registered insertion env id.
+        env_kwargs: env kwargs (the training ones).
+        seed: episode ``k`` uses ``reset(seed=seed + k)``.
+    """
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    model = None
+    if isinstance(policy, str):
+        if policy != "planner":
+            raise ValueError(f"policy {policy!r} is not valid; give 'planner', a callable or an SB3 model")
+        act = planner_policy
+    elif hasattr(policy, "predict") and hasattr(policy, "policy"):
+        model = policy
+
+        def act(obs):
+            return model.predict(obs, deterministic=deterministic)[0]
+    elif callable(policy):
+        act = policy
+    else:
+        raise ValueError(f"policy must be 'planner', a callable or an SB3 model, got {type(policy).__name__}")
+    env = gym.make(env_id, **(env_kwargs or {}))
+    has_critic = model is not None and hasattr(model.policy, "critic")
+    episodes = []
+    try:
+        for k in tqdm(range(n_episodes), desc=f"eval {algo or 'policy'}", disable=not progress):
+            obs, _ = env.reset(seed=seed + k)
+            ret, steps, peak, qs, done = 0.0, 0, 0.0, [], False
+            info: dict[str, Any] = {}
+            while not done:
+                if has_critic:
+                    a_t = model.predict_rl(obs, deterministic) if hasattr(model, "predict_rl") else act(obs)
+                    qs.append(mean_q(model, obs, a_t))
+                obs, r, term, trunc, info = env.step(act(obs))
+                ret += r
+                steps += 1
+                peak = max(peak, float(info.get("peak_force", 0.0)))
+                done = term or trunc
+            episodes.append({"success": float(bool(info.get("is_success", False))), "return": ret,
+                             "steps": float(steps), "peak_force": peak,
+                             "sim_diverged": float(bool(info.get("sim_diverged", False))),
+                             "mean_q": float(np.mean(qs)) if qs else math.nan})
+    finally:
+        env.close()
+    successes = int(sum(e["success"] for e in episodes))
+    metrics = {name: confidence_interval(np.array([e[name] for e in episodes])) for name in EPISODE_METRICS}
+    metrics["success"]["wilson95_low"], metrics["success"]["wilson95_high"] = wilson_interval(successes, n_episodes)
+    result = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs or {}, "n_episodes": n_episodes,
+              "seed": seed, "metrics": metrics, "episodes": episodes}
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(result, indent=2))
+    return result

@@ -1,0 +1,264 @@
+"""Bridge to rl-baselines3-zoo: our algorithms in rl_zoo3's table, its own train/enjoy/record.
+
+rl_zoo3 is not forked: :func:`register_with_rl_zoo` adds ``residual_sac`` to
+``rl_zoo3.utils.ALGOS`` (the dict its ``train``/``enjoy`` scripts and ``ExperimentManager``
+read) and an Optuna sampler to ``HYPERPARAMS_SAMPLER``; :func:`run_zoo` then runs rl_zoo3's own
+entry point with the given flags, so every rl_zoo3 flag (``-n``, ``--seed``, ``--eval-freq``,
+``-optimize``, ``--progress``, ``--log-folder``, ``-tb``, ...) works unchanged.
+
+Before handing over, :func:`check_zoo_config` validates the YAML section (and ``-params``) so that
+a typo is a clear error naming the key and the allowed ones instead of a ``TypeError`` from deep
+inside a constructor.
+"""
+
+from __future__ import annotations
+
+import inspect
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+import embodied_envs  # noqa: F401  (registers the env ids with gymnasium)
+
+#: keys that rl_zoo3's ExperimentManager consumes itself (not passed to the algorithm)
+ZOO_KEYS = frozenset({
+    "n_timesteps", "policy", "n_envs", "normalize", "frame_stack", "env_wrapper", "vec_env_wrapper",
+    "callback", "monitor_kwargs", "env_kwargs", "normalize_kwargs",
+})  # fmt: skip
+ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
+
+
+class ZooConfigError(ValueError):
+    """A zoo YAML section or ``-params`` override that rl_zoo3 / the algorithm would reject."""
+
+
+def our_algos() -> dict[str, type]:
+    """The algorithms this package adds to rl_zoo3's table."""
+    from embodied_algos.residual_sac.residual_sac import ResidualSAC
+
+    return {"residual_sac": ResidualSAC}
+
+
+def yaml_names() -> dict[str, Any]:
+    """Classes that zoo YAML string values (``policy_kwargs``, ``replay_buffer_class``) may name."""
+    from embodied_algos.residual_sac.extractors import MultimodalExtractor
+    from embodied_algos.residual_sac.replay import FrameStackReplayBuffer
+
+    return {"MultimodalExtractor": MultimodalExtractor, "FrameStackReplayBuffer": FrameStackReplayBuffer}
+
+
+def sample_residual_sac_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """Optuna sampler for ResidualSAC: SAC's usual knobs plus the contact-phase beta.
+
+    Unlike rl_zoo3's SAC sampler it does not sample ``net_arch``: that would replace the
+    YAML's whole ``policy_kwargs`` (and with it the multimodal extractor's settings).
+    """
+    gamma = 1.0 - trial.suggest_float("one_minus_gamma", 1e-4, 0.03, log=True)
+    return {
+        "gamma": gamma,
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 2e-3, log=True),
+        "batch_size": 2 ** trial.suggest_int("batch_size_pow", 6, 9),
+        "tau": trial.suggest_float("tau", 1e-3, 0.08, log=True),
+        "beta_contact": trial.suggest_float("beta_contact", 0.3, 1.0),
+    }
+
+
+def register_with_rl_zoo() -> None:
+    """Add our algorithms to rl_zoo3's ALGOS and HYPERPARAMS_SAMPLER (idempotent)."""
+    import rl_zoo3.exp_manager as exp_manager
+    import rl_zoo3.hyperparams_opt as hyperparams_opt
+    import rl_zoo3.utils as zoo_utils
+
+    zoo_utils.ALGOS.update(our_algos())
+    # rl_zoo3 eval()s string values of policy_kwargs / replay_buffer_class in its own module;
+    # these are the names our YAML may use there
+    exp_manager.__dict__.update(yaml_names())
+    for table in (hyperparams_opt.HYPERPARAMS_SAMPLER, exp_manager.HYPERPARAMS_SAMPLER):
+        table["residual_sac"] = sample_residual_sac_params
+    for table in (hyperparams_opt.HYPERPARAMS_CONVERTER, exp_manager.HYPERPARAMS_CONVERTER):
+        table["residual_sac"] = _convert_residual_sac_params
+
+
+def _convert_residual_sac_params(params: dict[str, Any]) -> dict[str, Any]:
+    out = dict(params)
+    if "one_minus_gamma" in out:
+        out["gamma"] = 1.0 - out.pop("one_minus_gamma")
+    if "batch_size_pow" in out:
+        out["batch_size"] = 2 ** out.pop("batch_size_pow")
+    return out
+
+
+# ---------------------------------------------------------------------------- validation
+def _init_params(cls: type) -> set[str]:
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        params = inspect.signature(init).parameters.values()
+        names |= {p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+        if not any(p.kind == p.VAR_KEYWORD for p in params):
+            break
+    return names - {"self", "env", "policy", "_init_setup_model"}
+
+
+def _algo_class(algo: str) -> type:
+    import rl_zoo3.utils as zoo_utils
+
+    register_with_rl_zoo()
+    if algo not in zoo_utils.ALGOS:
+        raise ZooConfigError(f"unknown --algo {algo!r}; allowed: {sorted(zoo_utils.ALGOS)}")
+    return zoo_utils.ALGOS[algo]
+
+
+def _check_keys(where: str, given: dict[str, Any], allowed: set[str]) -> None:
+    unknown = sorted(set(given) - allowed)
+    if unknown:
+        raise ZooConfigError(f"{where}: unknown key(s) {unknown}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _policy_class(algo_cls: type, policy: Any) -> type | None:
+    if isinstance(policy, str) and "." in policy:
+        from rl_zoo3.utils import get_class_by_name
+
+        try:
+            return get_class_by_name(policy)
+        except (ImportError, AttributeError) as err:
+            raise ZooConfigError(f"policy {policy!r} cannot be imported: {err}") from err
+    aliases = getattr(algo_cls, "policy_aliases", {})
+    if isinstance(policy, str):
+        if policy not in aliases:
+            raise ZooConfigError(f"policy {policy!r} is not known to {algo_cls.__name__}; allowed: "
+                                 f"{sorted(aliases)} or a dotted class path")
+        return aliases[policy]
+    return None
+
+
+def check_zoo_config(conf_file: str | Path, algo: str, env_id: str,
+                     overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Validate the ``env_id`` section of a zoo YAML (plus ``-params``) for ``algo``.
+
+    Returns the merged section. Raises :class:`ZooConfigError` naming the bad key and the allowed
+    ones: unknown algorithm / policy / extractor arguments, a missing env section, a bad beta.
+    """
+    path = Path(conf_file)
+    if not path.is_file():
+        raise ZooConfigError(f"--conf-file {str(path)!r} does not exist")
+    with open(path) as f:
+        data = yaml.safe_load(f) or {}
+    if not isinstance(data, dict) or env_id not in data:
+        sections = sorted(data) if isinstance(data, dict) else []
+        raise ZooConfigError(f"{path}: no section for {env_id!r}; sections: {sections}")
+    section = {**(data[env_id] or {}), **(overrides or {})}
+    algo_cls = _algo_class(algo)
+    where = f"{path} [{env_id}]"
+    _check_keys(where, section, set(ZOO_KEYS) | _init_params(algo_cls))
+    policy_cls = _policy_class(algo_cls, section.get("policy", "MlpPolicy"))
+    policy_kwargs = _evaluated(where, "policy_kwargs", section.get("policy_kwargs"))
+    _evaluated(where, "replay_buffer_class", section.get("replay_buffer_class"))
+    if isinstance(policy_kwargs, dict) and policy_cls is not None:
+        _check_keys(f"{where} policy_kwargs", policy_kwargs, _init_params(policy_cls) - {"observation_space", "action_space", "lr_schedule"})
+        fe_kwargs = policy_kwargs.get("features_extractor_kwargs")
+        fe_cls = policy_kwargs.get("features_extractor_class") or _default_extractor(policy_cls)
+        if isinstance(fe_kwargs, dict) and isinstance(fe_cls, type):
+            _check_keys(f"{where} features_extractor_kwargs", fe_kwargs, _init_params(fe_cls) - {"observation_space"})
+    if algo == "residual_sac":
+        from embodied_algos.residual_sac.blending import BetaSchedule
+
+        beta = section.get("beta", "phase")
+        try:
+            if not (isinstance(beta, str) and beta in ("phase", "constant")):
+                BetaSchedule.from_spec(beta)
+            BetaSchedule(free=section.get("beta_free", 0.0), contact=section.get("beta_contact", 0.7))
+        except ValueError as err:
+            raise ZooConfigError(f"{where}: {err}") from err
+    return section
+
+
+def _evaluated(where: str, key: str, value: Any) -> Any:
+    """A YAML string value evaluated exactly as rl_zoo3 will (in its exp_manager namespace)."""
+    if not isinstance(value, str):
+        return value
+    import rl_zoo3.exp_manager as exp_manager
+
+    try:
+        return eval(value, dict(vars(exp_manager)))  # noqa: S307  (rl_zoo3 does the same)
+    except Exception as err:  # a NameError/SyntaxError in the YAML string
+        raise ZooConfigError(f"{where}: {key} {value!r} does not evaluate: {err}; "
+                             f"names available besides Python's: {sorted(yaml_names())}") from err
+
+
+def _default_extractor(policy_cls: type) -> type | None:
+    param = inspect.signature(policy_cls.__init__).parameters.get("features_extractor_class")
+    return param.default if param is not None and isinstance(param.default, type) else None
+
+
+# ---------------------------------------------------------------------------- running
+def _flag_value(argv: Sequence[str], *names: str) -> str | None:
+    for i, tok in enumerate(argv):
+        for name in names:
+            if tok == name and i + 1 < len(argv):
+                return argv[i + 1]
+            if tok.startswith(name + "="):
+                return tok.split("=", 1)[1]
+    return None
+
+
+def _hyperparam_overrides(argv: Sequence[str]) -> dict[str, Any]:
+    import argparse
+
+    from rl_zoo3.utils import StoreDict  # rl_zoo3's own key:value parser, for identical results
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict, default={})
+    known, _ = parser.parse_known_args(list(argv))
+    return known.hyperparams or {}
+
+
+def zoo_train_argv(argv: Sequence[str]) -> list[str]:
+    """rl_zoo3 train flags for ``embodied train ARGV``; the conf file defaults to ours.
+
+    Validates the YAML section for ``--algo``/``--env`` first (:func:`check_zoo_config`).
+    """
+    argv = list(argv)
+    algo = _flag_value(argv, "--algo")
+    env_id = _flag_value(argv, "--env")
+    if algo is None or env_id is None:
+        raise ZooConfigError("embodied train needs --algo and --env")
+    conf = _flag_value(argv, "--conf-file", "-conf", "--conf")
+    if conf is None:
+        conf = str(ZOO_CONFIGS / f"{algo}.yml")
+        argv += ["--conf-file", conf]
+    optimizing = "-optimize" in argv or "--optimize-hyperparameters" in argv
+    if not optimizing:
+        check_zoo_config(conf, algo, env_id, _hyperparam_overrides(argv))
+    else:
+        check_zoo_config(conf, algo, env_id)
+    return argv
+
+
+def run_zoo(script: str, argv: Sequence[str]) -> int:
+    """Run rl_zoo3's ``train``, ``enjoy`` or ``record_video`` entry point with ``argv``."""
+    register_with_rl_zoo()
+    if script == "train":
+        from rl_zoo3.train import train as entry
+        argv = zoo_train_argv(argv)
+    elif script == "enjoy":
+        from rl_zoo3.enjoy import enjoy as entry
+    elif script == "record_video":
+        import runpy
+
+        def entry() -> None:  # rl_zoo3's record_video is a __main__ script, not a function
+            runpy.run_module("rl_zoo3.record_video", run_name="__main__")
+    else:
+        raise ValueError(f"unknown rl_zoo3 script {script!r}; allowed: train, enjoy, record_video")
+    saved = sys.argv
+    sys.argv = [f"rl_zoo3 {script}", *argv]
+    try:
+        entry()
+    finally:
+        sys.argv = saved
+    return 0
