@@ -1,0 +1,96 @@
+"""`embodied train --algo residual_sac` through rl_zoo3's own ExperimentManager, and YAML checks."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from pathlib import Path  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+
+import embodied_envs  # noqa: E402,F401
+from embodied_algos.cli import main  # noqa: E402
+from embodied_algos.zoo import ZOO_CONFIGS, ZooConfigError, check_zoo_config  # noqa: E402
+
+STATE_ID = "embodied_envs/RJ45InsertionState-v0"
+
+
+def _conf(tmp_path: Path, section: dict, env_id: str = STATE_ID) -> Path:
+    path = tmp_path / "conf.yml"
+    path.write_text(yaml.safe_dump({env_id: section}))
+    return path
+
+
+SMOKE = {"n_timesteps": 120, "policy": "DrQPolicy", "beta": "phase", "batch_size": 16, "learning_starts": 40,
+         "buffer_size": 500, "env_kwargs": {"horizon": 30},
+         "policy_kwargs": "dict(net_arch=[32, 32], features_extractor_kwargs=dict(encoder_hidden=8))"}
+
+
+def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
+    conf = _conf(tmp_path, SMOKE)
+    rc = main(["train", "--algo", "residual_sac", "--env", STATE_ID, "--conf-file", str(conf),
+               "-f", str(tmp_path / "logs"), "--seed", "3", "--eval-freq", "100", "--eval-episodes", "1",
+               "-params", "beta_contact:0.6"])
+    assert rc == 0
+    run = tmp_path / "logs" / "residual_sac" / "embodied_envs-RJ45InsertionState-v0_1"
+    assert (run / "embodied_envs-RJ45InsertionState-v0.zip").is_file()
+    assert (run / "best_model.zip").is_file()  # rl_zoo3's EvalCallback ran
+
+    from embodied_algos.residual_sac.runs import load_zoo_run
+
+    model, env_kwargs = load_zoo_run(run, "residual_sac", STATE_ID, which="last")
+    assert env_kwargs == {"horizon": 30}
+    assert model.beta_schedule.contact == 0.6  # the -params override reached the model
+    env = gym.make(STATE_ID, **env_kwargs)
+    obs, _ = env.reset(seed=0)
+    a_u, _ = model.predict(obs, deterministic=True)
+    assert a_u.shape == (6,) and np.all(np.abs(a_u) <= 1)
+    env.close()
+
+    out = tmp_path / "eval.json"
+    rc = main(["eval", "--algo", "residual_sac", "--env", STATE_ID, "--folder", str(run), "--n-episodes", "2",
+               "--json", str(out)])
+    assert rc == 0 and out.is_file()
+
+
+@pytest.mark.parametrize(("patch", "message"), [
+    ({"learning_ratee": 1e-3}, "unknown key.*learning_ratee"),
+    ({"policy": "NoSuchPolicy"}, "policy 'NoSuchPolicy' is not known"),
+    ({"policy_kwargs": "dict(net_arch=[8], not_a_policy_arg=1)"}, "policy_kwargs: unknown key.*not_a_policy_arg"),
+    ({"policy_kwargs": "dict(features_extractor_kwargs=dict(vison_dim=3))"}, "features_extractor_kwargs: unknown.*vison_dim"),
+    ({"policy_kwargs": "dict(net_arch=UNDEFINED)"}, "does not evaluate"),
+    ({"beta": 1.7}, r"\[0, 1\]"),
+    ({"beta": "sometimes"}, "allowed"),
+])
+def test_bad_yaml_is_a_clear_error(tmp_path, patch, message):
+    conf = _conf(tmp_path, {**SMOKE, **patch})
+    with pytest.raises(ZooConfigError, match=message):
+        check_zoo_config(conf, "residual_sac", STATE_ID)
+
+
+def test_bad_yaml_through_the_cli_exits_with_the_message(tmp_path, capsys):
+    conf = _conf(tmp_path, {**SMOKE, "batch_sise": 3})
+    rc = main(["train", "--algo", "residual_sac", "--env", STATE_ID, "--conf-file", str(conf), "-f", str(tmp_path)])
+    assert rc == 2
+    assert "batch_sise" in capsys.readouterr().err
+    rc = main(["train", "--algo", "residual_sac", "--env", "embodied_envs/SFPInsertionState-v0",
+               "--conf-file", str(conf), "-f", str(tmp_path)])
+    assert rc == 2
+    assert "no section" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algo", ["residual_sac", "sac"])
+def test_shipped_zoo_configs_are_valid(algo):
+    conf = ZOO_CONFIGS / f"{algo}.yml"
+    sections = yaml.safe_load(conf.read_text())
+    assert set(sections) == {"embodied_envs/RJ45Insertion-v0", "embodied_envs/SFPInsertion-v0",
+                             "embodied_envs/RJ45InsertionState-v0", "embodied_envs/SFPInsertionState-v0"}
+    for env_id in sections:
+        check_zoo_config(conf, algo, env_id)
+    paper = sections["embodied_envs/RJ45Insertion-v0"]
+    assert paper["batch_size"] == 128 and paper["n_timesteps"] == 500 * 2500
