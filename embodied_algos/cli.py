@@ -121,10 +121,12 @@ def _build_parser() -> argparse.ArgumentParser:
     pe = sub.add_parser("pretrain-encoders",
                         help="collect planner rollouts and pretrain the force/torque and proprioception autoencoders")
     pe.add_argument("--env", required=True, help="an insertion env id")
-    pe.add_argument("--episodes", type=int, default=20)
-    pe.add_argument("--epochs", type=int, default=30)
-    pe.add_argument("--batch-size", type=int, default=256)
-    pe.add_argument("--lr", type=float, default=1e-3)
+    pe.add_argument("--episodes", type=int, default=30)
+    pe.add_argument("--epochs", type=int, default=60)
+    pe.add_argument("--batch-size", type=int, default=128)
+    pe.add_argument("--lr", type=float, default=3e-3)
+    pe.add_argument("--action-noise", type=float, default=0.5,
+                    help="largest std of the exploration noise added to the planner (cycles 0 / half / full)")
     pe.add_argument("--seed", type=int, default=0)
     pe.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     pe.add_argument("--out", default=None, help="weights file (default logs/encoders/<EnvName>.pt)")
@@ -282,7 +284,7 @@ def cmd_pretrain_encoders(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else Path("logs") / "encoders" / f"{args.env.split('/')[-1]}.pt"
     metrics = pretrain_encoders(args.env, out, n_episodes=args.episodes, epochs=args.epochs,
-                                batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                                batch_size=args.batch_size, lr=args.lr, seed=args.seed, action_noise=args.action_noise,
                                 env_kwargs=parse_kv_pairs(args.env_kwargs), progress=not args.no_progress)
     print(json.dumps(metrics, indent=2, default=str))
     print(f"wrote {out}")
