@@ -528,8 +528,10 @@ class InsertionEnv(ManipulationEnv):
 
     def reward_from_state(self, st: InsertionState, success: bool) -> tuple[float, str]:
         """The paper's reward for a state and a success flag (geometric or vision)."""
-        return insertion_reward(self.reward_config, st.l_x * 1e3, self.geometry.depth * 1e3,
-                                st.force, success)
+        g = self.geometry
+        excess = math.hypot(max(0.0, abs(st.l_y) - g.cavity_width / 2), max(0.0, abs(st.l_z) - g.cavity_height / 2))
+        return insertion_reward(self.reward_config, st.l_x * 1e3, g.depth * 1e3, st.force, success,
+                                lateral_excess_mm=excess * 1e3)
 
     def reward(self, action=None):
         """robosuite API: reward of the current state (geometric success)."""

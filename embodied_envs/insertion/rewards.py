@@ -10,6 +10,14 @@ axis (millimetres; ``l_x = d`` at the mouth, ``0`` when seated), ``d`` the inser
   compliant progress, rewarded more than forceful progress): ``lambda3 * (c_b - l_x)``
 * success: ``success_bonus`` (and the episode terminates).
 
+"In the receptacle" means *inside the aperture*, not only below the mouth plane: the paper's cases
+assume the tip can only get below the mouth through the opening, but in simulation it can also go
+around the receptacle, and with the cases keyed on ``l_x`` alone a policy is paid the insertion
+reward for pushing the plug down *beside* the jack (ResidualSAC found exactly that). So a tip
+that is not inside the aperture is always in the approach case, with
+``l_eff = max(l_x, d) + e`` where ``e`` (mm) is how far the tip is laterally outside the
+aperture: above the opening (``e = 0``) this is the paper's ``lambda1 (c_a - l_x)`` unchanged.
+
 ``c_a`` and ``c_b`` default to ``d`` (in mm) so the reward is continuous at the mouth: negative
 and rising while approaching, positive and rising while inserting.
 """
@@ -52,14 +60,18 @@ class RewardConfig:
 
 
 def insertion_reward(cfg: RewardConfig, l_x_mm: float, depth_mm: float, force: float,
-                     success: bool) -> tuple[float, str]:
-    """Reward and the name of the case that produced it (``approach``/``jam``/``insert``/``success``)."""
+                     success: bool, lateral_excess_mm: float = 0.0) -> tuple[float, str]:
+    """Reward and the name of the case that produced it (``approach``/``jam``/``insert``/``success``).
+
+    ``lateral_excess_mm`` is how far the tip is outside the aperture sideways (0 when it is
+    within the opening's outline); a tip outside the aperture is never "in" (module docstring).
+    """
     if success:
         return float(cfg.success_bonus), "success"
     c_a = depth_mm if cfg.c_a is None else cfg.c_a
     c_b = depth_mm if cfg.c_b is None else cfg.c_b
-    if l_x_mm >= depth_mm:
-        return float(cfg.lambda1 * (c_a - l_x_mm)), "approach"
+    if l_x_mm >= depth_mm or lateral_excess_mm > 0.0:
+        return float(cfg.lambda1 * (c_a - (max(l_x_mm, depth_mm) + lateral_excess_mm))), "approach"
     if force > cfg.force_threshold:
         return float(cfg.lambda2 * (c_b - l_x_mm)), "jam"
     return float(cfg.lambda3 * (c_b - l_x_mm)), "insert"

@@ -111,6 +111,11 @@ def test_reward_cases():
     r, case = insertion_reward(cfg, l_x_mm=5.0, depth_mm=15.0, force=1.0, success=False)
     assert case == "insert" and r == pytest.approx(0.02 * 10)
     assert insertion_reward(cfg, 0.0, 15.0, 1.0, True) == (200.0, "success")
+    # below the mouth plane but beside the receptacle: still approaching, paid by the distance
+    r, case = insertion_reward(cfg, l_x_mm=2.0, depth_mm=15.0, force=1.0, success=False, lateral_excess_mm=3.0)
+    assert case == "approach" and r == pytest.approx(0.01 * (15 - 18))
+    r_above, _ = insertion_reward(cfg, l_x_mm=20.0, depth_mm=15.0, force=0.0, success=False, lateral_excess_mm=3.0)
+    assert r_above == pytest.approx(0.01 * (15 - 23))
 
 
 def test_fingers_grasp_holds_the_part_and_lets_it_move():
