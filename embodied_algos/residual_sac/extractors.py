@@ -318,13 +318,29 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             self.proprio_encoder.eval()
         return self
 
+    def _frozen_features(self, name: str, encoder: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        # A frozen encoder is a fixed function, and one SAC update feeds the same batch tensor
+        # to it several times (actor, critic, critic at pi(s); actor at s'): remember the last
+        # two inputs by identity (the cache holds them, so their memory cannot be reused) and
+        # version (an in-place change invalidates). This halves the update's encoder cost.
+        cache = self.__dict__.setdefault("_feature_cache", {}).setdefault(name, [])
+        for entry in cache:
+            if entry[0] is x and entry[1] == x._version:
+                return entry[2]
+        with torch.no_grad():
+            out = encoder(x)
+        cache.insert(0, (x, x._version, out))
+        del cache[2:]
+        return out
+
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         """Preprocessed Dict observations -> ``(B, features_dim)``."""
         parts = []
         if self.vision is not None:
             parts.append(self.vision(observations["stereo"]))
-        parts.append(self.ft_encoder(observations["ft"].float()))
-        parts.append(self.proprio_encoder(observations["proprio"].float()))
+        for name, encoder in (("ft", self.ft_encoder), ("proprio", self.proprio_encoder)):
+            x = observations[name].float()
+            parts.append(self._frozen_features(name, encoder, x) if self.freeze_encoders else encoder(x))
         for k in self.extra_keys:
             obs = observations[k]
             parts.append(obs.reshape(obs.shape[0], -1).float())

@@ -384,3 +384,17 @@ def test_shipped_weights_load(obs_spaces, task, env_id):
         assert meta["metrics"][name]["val_mse"] < 0.5 * meta["metrics"][name]["mean_predictor_val_mse"]
     with pytest.raises(ValueError, match="available: \\['rj45', 'sfp'\\]"):
         shipped_weights("usb")
+
+
+def test_frozen_feature_cache_is_exact_and_invalidated(obs_spaces, weights):
+    space = obs_spaces["state"]
+    frozen = MultimodalExtractor(space, encoder_weights=weights[0], freeze_encoders=True)
+    fresh = MultimodalExtractor(space, encoder_weights=weights[0], freeze_encoders=False)
+    obs = {k: torch.as_tensor(np.stack([space[k].sample() for _ in range(5)])) for k in ("ft", "proprio", "pose", "plan_action")}
+    obs["contact_phase"] = torch.nn.functional.one_hot(torch.tensor([0, 1, 1, 0, 1]), 2).float()
+    first = frozen(obs)
+    assert torch.equal(first, frozen(obs))  # served from the cache
+    torch.testing.assert_close(first, fresh(obs).detach())
+    obs["ft"].mul_(0.5)  # in place: the cached features must not be reused
+    torch.testing.assert_close(frozen(obs), fresh(obs).detach())
+    assert not torch.equal(frozen(obs), first)
