@@ -14,6 +14,8 @@ Subcommands (flags follow rl_zoo3's spelling)::
     embodied record-video --algo residual_sac --env ID -f LOG_FOLDER [rl_zoo3 record_video flags]
     embodied eval --algo residual_sac|sac|planner --env INSERTION_ID [--folder RUN_DIR] [--n-episodes K]
     embodied pretrain-encoders --env INSERTION_ID [--episodes K] [--epochs E] [--out PATH]
+    embodied sweep --conf-file experiments/NAME.yml [--address ADDR] [--max-concurrent K] [--resume]
+    embodied report results/NAME
 
 ``rollout`` runs a scripted or random policy, prints the episode metrics and writes a GIF/MP4.
 ``train`` writes a run folder ``<log-folder>/<algo>/<EnvName>_<k>``; ``eval`` reports success rate,
@@ -132,6 +134,17 @@ def _build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--out", default=None, help="weights file (default logs/encoders/<EnvName>.pt)")
     pe.add_argument("--no-progress", action="store_true")
     pe.set_defaults(func=cmd_pretrain_encoders)
+    sw = sub.add_parser("sweep", help="run a grid of train+eval cells on Ray (docs/sweeps.md)")
+    sw.add_argument("--conf-file", required=True, help="sweep YAML, e.g. experiments/deck_main.yml")
+    sw.add_argument("--address", default=None, help="an existing Ray cluster (default: local Ray in-process)")
+    sw.add_argument("--max-concurrent", type=int, default=None, metavar="K", help="cells at once (default: CPUs)")
+    sw.add_argument("--resume", action="store_true", help="skip cells whose JSON says ok")
+    sw.add_argument("--results-dir", default="results", help="results/<sweep name>/ goes here")
+    sw.add_argument("--no-progress", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
+    rp = sub.add_parser("report", help="markdown tables and PNG plots of a sweep's results")
+    rp.add_argument("folder", help="results/<sweep name>")
+    rp.set_defaults(func=cmd_report)
     for name in ZOO_SCRIPTS:
         sub.add_parser(name, add_help=False, help=f"rl_zoo3's {ZOO_SCRIPTS[name]} (all of its flags)")
     return parser
@@ -297,6 +310,23 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     out = export_run(args.folder, args.out)
     print(f"wrote {out}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``embodied sweep``: every cell of a sweep YAML through train + eval on Ray; 1 if any failed."""
+    from embodied_algos.sweep.runner import run_sweep
+
+    summary = run_sweep(args.conf_file, results_dir=args.results_dir, address=args.address,
+                        max_concurrent=args.max_concurrent, resume=args.resume, progress=not args.no_progress)
+    return 1 if summary["failed"] else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """``embodied report``: ``report.md`` and PNG plots from ``results/<sweep>``."""
+    from embodied_algos.sweep.report import write_report
+
+    print(f"wrote {write_report(args.folder)}")
     return 0
 
 
