@@ -1,0 +1,222 @@
+"""One sweep cell through the ``embodied`` command's own code path: ``train`` then ``eval``.
+
+:func:`cell_argv` builds the two command lines exactly as a user would type them;
+:func:`run_cell` runs them in-process with :func:`embodied_algos.cli.main`, with the cell's own log
+folder (``<runs>/<cell_id>/``, emptied first, so the run folder is always ``..._1``), and returns the
+record that becomes ``cells/<cell_id>.json``. It never raises: a failure is a record with
+``status: failed``, the error text and the traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import os
+import platform
+import shutil
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from embodied_algos.sweep.config import DECK_ALGOS, PLANNER
+
+#: rows of a run's progress.csv kept in the cell JSON (evenly thinned beyond this)
+MAX_CURVE_POINTS = 200
+#: characters of the cell's log kept in a failed cell's JSON
+LOG_TAIL = 4000
+
+
+def _kv(mapping: dict[str, Any]) -> list[str]:
+    """``key:repr(value)``: parsed back to the same value by our parser and rl_zoo3's (``eval``)."""
+    return [f"{k}:{v!r}" for k, v in mapping.items()]
+
+
+def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | Path,
+              run_dir: str | Path | None = None) -> tuple[list[str] | None, list[str]]:  # fmt: skip
+    """``(train argv or None for the planner, eval argv)`` for :func:`embodied_algos.cli.main`.
+
+    ``run_dir`` is the folder ``train`` wrote (needed for the eval argv of a trained algorithm).
+    """
+    algo, env = config["algo"], config["env"]
+    ev = config["eval"]
+    train: list[str] | None = None
+    if algo != PLANNER:
+        train = ["train", "--algo", algo, "--env", env, "-n", str(config["n_timesteps"]),
+                 "--seed", str(config["seed"]), "-f", str(log_folder)]  # fmt: skip
+        if config.get("conf_file"):
+            train += ["--conf-file", str(Path(config["conf_file"]).resolve())]
+        if config.get("env_kwargs"):
+            train += ["--env-kwargs", *_kv(config["env_kwargs"])]
+        if config.get("hyperparams"):
+            train += ["-params", *_kv(config["hyperparams"])]
+        if algo in DECK_ALGOS:
+            train.append("--no-progress")  # the sweep shows progress over cells
+        train += list(config.get("train_args", []))
+    seed = ev["seed"]
+    if algo == PLANNER:
+        seed = seed + 1000 * int(config["seed"])  # the planner is not trained: the seed picks the episodes
+    evaluate = ["eval", "--algo", algo, "--env", env, "--n-episodes", str(ev["n_episodes"]),
+                "--seed", str(seed), "--json", str(eval_json)]  # fmt: skip
+    if run_dir is not None:
+        evaluate += ["--folder", str(run_dir)]
+    if algo not in DECK_ALGOS:
+        if algo != PLANNER:
+            evaluate += ["--model", ev.get("model", "best")]
+        env_kwargs = dict(config.get("env_kwargs") or {}) if algo == PLANNER else {}  # a run keeps its own
+        env_kwargs.update(ev.get("env_kwargs", {}))
+        if env_kwargs:
+            evaluate += ["--env-kwargs", *_kv(env_kwargs)]
+    if ev.get("stochastic"):
+        evaluate.append("--stochastic")
+    return train, evaluate
+
+
+def find_run_dir(log_folder: str | Path, algo: str) -> Path:
+    """The run folder ``train`` wrote: ``<log_folder>/<algo>/<EnvName>_<k>`` (the newest k)."""
+    base = Path(log_folder) / algo
+    runs = [p for p in base.glob("*_*") if p.is_dir() and p.name.rsplit("_", 1)[-1].isdigit()]
+    if not runs:
+        raise FileNotFoundError(f"train wrote no run folder under {base}")
+    return max(runs, key=lambda p: int(p.name.rsplit("_", 1)[-1]))
+
+
+def read_curve(run_dir: str | Path, max_points: int = MAX_CURVE_POINTS) -> dict[str, list[float]]:
+    """The run's ``progress.csv`` as columns of floats (at most ``max_points`` rows, ends kept)."""
+    path = Path(run_dir) / "progress.csv"
+    if not path.is_file():
+        return _read_evaluations(Path(run_dir) / "evaluations.npz", max_points)
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    if len(rows) > max_points:
+        step = (len(rows) - 1) / (max_points - 1)
+        rows = [rows[round(i * step)] for i in range(max_points)]
+    out: dict[str, list[float]] = {}
+    for col in rows[0]:
+        try:
+            out[col] = [float(r[col]) if r[col] not in ("", None) else math.nan for r in rows]
+        except ValueError:
+            continue  # a text column
+    return out
+
+
+def _read_evaluations(path: Path, max_points: int) -> dict[str, list[float]]:
+    """SB3's ``EvalCallback`` file (rl_zoo3 runs): timesteps, mean eval return and success."""
+    if not path.is_file():
+        return {}
+    import numpy as np
+
+    with np.load(path) as data:
+        out = {"frames": data["timesteps"].astype(float).tolist(),
+               "eval_return": data["results"].mean(axis=1).astype(float).tolist()}  # fmt: skip
+        if "successes" in data and len(data["successes"]) == len(data["timesteps"]):
+            out["eval_success"] = np.asarray(data["successes"], float).mean(axis=1).tolist()
+    n = len(out["frames"])
+    if n > max_points:
+        idx = [round(i * (n - 1) / (max_points - 1)) for i in range(max_points)]
+        out = {k: [v[i] for i in idx] for k, v in out.items()}
+    return out
+
+
+class _Tee(io.TextIOBase):
+    """Writes to the cell's log file and keeps a copy (for a failed cell's error text)."""
+
+    def __init__(self, fh: Any) -> None:
+        self.fh, self.buf = fh, io.StringIO()
+
+    def write(self, s: str) -> int:
+        self.fh.write(s)
+        self.buf.write(s)
+        return len(s)
+
+    def flush(self) -> None:
+        self.fh.flush()
+
+
+def _versions() -> dict[str, str]:
+    import embodied_envs
+
+    out = {"embodied_envs": embodied_envs.__version__, "python": platform.python_version()}
+    for mod in ("torch", "ray"):
+        with contextlib.suppress(Exception):
+            out[mod] = __import__(mod).__version__
+    return out
+
+
+def _main(argv: list[str], stderr: _Tee) -> None:
+    from embodied_algos.cli import main
+
+    start = len(stderr.buf.getvalue())
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse errors and SystemExit("message") from the commands
+        rc = exc.code if isinstance(exc.code, int) else 2
+        if not isinstance(exc.code, int) and exc.code is not None:
+            print(exc.code, file=stderr)
+    if rc:
+        err = stderr.buf.getvalue()[start:].strip().splitlines()
+        tail = "\n".join(err[-20:]) if err else "(no message on stderr)"
+        raise RuntimeError(f"embodied {argv[0]} exited with status {rc}: {tail}")
+
+
+def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1) -> dict[str, Any]:
+    """Train and evaluate one cell (a :meth:`Cell.to_dict`); the record for ``cells/<id>.json``.
+
+    The cell's folder ``<runs_root>/<cell_id>/`` is emptied first and holds the run folder, the
+    eval JSON and ``cell.log`` (everything the two commands printed).
+    """
+    t0 = time.time()
+    record: dict[str, Any] = {**cell, "status": "running", "error": None, "traceback": None,
+                              "host": platform.node(), "pid": os.getpid(), "versions": _versions()}  # fmt: skip
+    timings: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t0))}
+    record["timings"] = timings
+    folder = Path(runs_root).resolve() / cell["cell_id"]
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    eval_json = folder / "eval.json"
+    config = cell["config"]
+    with contextlib.suppress(Exception):
+        import torch
+
+        torch.set_num_threads(torch_threads)
+    with (folder / "cell.log").open("w") as log:
+        out, err = _Tee(log), _Tee(log)
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                train, _ = cell_argv(config, folder, eval_json)
+                run_dir = None
+                if train is not None:
+                    record["train_argv"] = train
+                    print("$ embodied " + " ".join(train), flush=True)
+                    t = time.time()
+                    _main(train, err)
+                    timings["train_s"] = time.time() - t
+                    run_dir = find_run_dir(folder, config["algo"])
+                    record["run_dir"] = str(run_dir)
+                _, evaluate = cell_argv(config, folder, eval_json, run_dir)
+                record["eval_argv"] = evaluate
+                print("$ embodied " + " ".join(evaluate), flush=True)
+                t = time.time()
+                _main(evaluate, err)
+                timings["eval_s"] = time.time() - t
+            result = json.loads(eval_json.read_text())
+            if len(result.get("episodes", [])) > 200:
+                result.pop("episodes")  # keep cell JSONs small; eval.json in the run folder has them
+            record["eval"] = result
+            record["curve"] = read_curve(run_dir) if run_dir is not None else {}
+            record["status"] = "ok"
+        except Exception as exc:  # noqa: BLE001 - a failed cell is a result, never a crash of the sweep
+            record["status"] = "failed"
+            record["error"] = f"{type(exc).__name__}: {exc}"
+            record["traceback"] = traceback.format_exc()
+    if record["status"] == "failed":
+        record["log_tail"] = (folder / "cell.log").read_text(errors="replace")[-LOG_TAIL:]
+    timings["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    timings["total_s"] = time.time() - t0
+    record["log"] = str(folder / "cell.log")
+    return record

@@ -1,0 +1,361 @@
+"""``embodied report results/<sweep>``: markdown tables and PNG plots from the cells' JSON.
+
+Cells that differ only in the seed form a group; each table entry is the mean ± the half-width of
+the 95 % Student-t confidence interval over the group's finished seeds
+(:func:`embodied_algos.evaluation.confidence_interval` of the per-seed eval means). The paper's
+numbers (the sweep's ``paper:`` block) stand beside ours. Writes::
+
+    results/<sweep>/report.md        tables, plots, failed cells, the commands that made them
+    results/<sweep>/summary.json     every number in the tables (what the docs quote)
+    results/<sweep>/<metric>.png     metric vs the x axis, one line per other-axis combination
+    results/<sweep>/curve_<col>.png  training curves (progress.csv columns), mean over seeds
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from embodied_algos.evaluation import confidence_interval
+
+#: metrics shown when the sweep's ``report.metrics`` is not given, by eval JSON family
+DEFAULT_METRICS = {
+    "deck": [{"name": "success_rate", "label": "success (%)", "scale": 100.0},
+             {"name": "cumulative_reward_mean", "label": "reward", "scale": 1.0},
+             {"name": "collisions", "label": "collisions", "scale": 1.0}],
+    "insertion": [{"name": "success", "label": "success (%)", "scale": 100.0},
+                  {"name": "return", "label": "return", "scale": 1.0},
+                  {"name": "mean_q", "label": "Q", "scale": 1.0}],
+}  # fmt: skip
+DEFAULT_CURVES = {"deck": ["success_rate", "reward", "collisions", "D_current", "lambda"],
+                  "insertion": ["eval_return", "eval_success"]}
+
+
+def load_results(sweep_dir: str | Path) -> tuple[dict[str, Any], list[dict[str, Any] | None]]:
+    """``(sweep.json, [cell record or None if the cell has not run])`` in the sweep's cell order."""
+    sweep_dir = Path(sweep_dir)
+    manifest_path = sweep_dir / "sweep.json"
+    if not manifest_path.is_file():
+        raise FileNotFoundError(f"{manifest_path} does not exist (run 'embodied sweep' first)")
+    manifest = json.loads(manifest_path.read_text())
+    records: list[dict[str, Any] | None] = []
+    for cell in manifest["cells"]:
+        path = sweep_dir / "cells" / f"{cell['cell_id']}.json"
+        try:
+            records.append(json.loads(path.read_text()))
+        except (OSError, ValueError):
+            records.append(None)
+    return manifest, records
+
+
+def _family(records: list[dict[str, Any] | None]) -> str:
+    for r in records:
+        if r and r.get("status") == "ok":
+            return "deck" if "success_rate" in r["eval"]["metrics"] else "insertion"
+    return "deck"
+
+
+def cell_metric(record: dict[str, Any], name: str) -> float:
+    """The eval mean of ``name`` in one ok cell (NaN when the eval JSON lacks it)."""
+    m = record.get("eval", {}).get("metrics", {}).get(name)
+    return float(m["mean"]) if m is not None and m.get("mean") is not None else math.nan
+
+
+def summarize(sweep_dir: str | Path) -> dict[str, Any]:
+    """Every group's per-seed values and mean/CI per metric (scaled), with the paper's numbers."""
+    manifest, records = load_results(sweep_dir)
+    conf = manifest.get("config", {})
+    report_conf = conf.get("report") or {}
+    family = _family(records)
+    metrics = [m if isinstance(m, dict) else {"name": m} for m in report_conf.get("metrics", DEFAULT_METRICS[family])]
+    metrics = [{"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(m.get("scale", 1.0))}
+               for m in metrics]  # fmt: skip
+    axes: dict[str, list[str]] = manifest.get("axes", {})
+    paper = {tuple(str(e[a]) for a in axes): e for e in (conf.get("paper") or {}).get("entries", [])}
+    groups: dict[str, dict[str, Any]] = {}
+    failed = []
+    for cell, rec in zip(manifest["cells"], records):
+        g = groups.get(cell["group_id"])
+        if g is None:
+            config = {k: v for k, v in cell["config"].items() if k != "seed"}
+            key = tuple(cell["labels"][a] for a in axes)
+            g = groups[cell["group_id"]] = {
+                "group_id": cell["group_id"], "labels": cell["labels"], "config": config,
+                "seeds": [], "n_ok": 0, "n_failed": 0, "n_pending": 0, "per_seed": {m["name"]: [] for m in metrics},
+                "paper": {m["name"]: paper[key][m["name"]] for m in metrics if key in paper and m["name"] in paper[key]},
+                "cells": [],
+            }  # fmt: skip
+        g["cells"].append(cell["cell_id"])
+        status = rec.get("status") if rec else None
+        if status == "ok":
+            g["n_ok"] += 1
+            g["seeds"].append(cell["config"]["seed"])
+            for m in metrics:
+                g["per_seed"][m["name"]].append(cell_metric(rec, m["name"]) * m["scale"])
+        elif status == "failed":
+            g["n_failed"] += 1
+            failed.append({"cell_id": cell["cell_id"], "labels": cell["labels"], "seed": cell["config"]["seed"],
+                           "error": rec.get("error")})  # fmt: skip
+        else:
+            g["n_pending"] += 1
+    for g in groups.values():
+        g["stats"] = {name: confidence_interval(np.array(vals, dtype=float)) for name, vals in g["per_seed"].items()}
+    return {"name": manifest["name"], "description": manifest.get("description", ""),
+            "conf_file": manifest.get("conf_file", ""), "versions": manifest.get("versions", {}),
+            "git_commit": manifest.get("git_commit"), "axes": axes, "metrics": metrics, "family": family,
+            "paper_source": (conf.get("paper") or {}).get("source", ""),
+            "paper_note": (conf.get("paper") or {}).get("note", ""),
+            "groups": list(groups.values()), "failed": failed, "report": report_conf,
+            "n_cells": len(records)}  # fmt: skip
+
+
+def format_stat(stat: dict[str, float]) -> str:
+    """``mean ± half-width`` (2 decimals); ``–`` when no seed finished; ``(n=1)`` without a CI."""
+    if not stat.get("n"):
+        return "–"
+    if stat["n"] == 1:
+        return f"{stat['mean']:.2f} (n=1)"
+    return f"{stat['mean']:.2f} ± {(stat['ci95_high'] - stat['ci95_low']) / 2:.2f}"
+
+
+def _fmt_paper(v: Any) -> str:
+    return "–" if v is None else f"{float(v):.2f}"
+
+
+def _esc(text: Any) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _budget_lines(summary: dict[str, Any]) -> list[str]:
+    budgets = sorted({str(g["config"]["n_timesteps"]) for g in summary["groups"] if "n_timesteps" in g["config"]})
+    untrained = sorted({g["config"]["algo"] for g in summary["groups"] if "n_timesteps" not in g["config"]})
+    episodes = sorted({str(g["config"]["eval"]["n_episodes"]) for g in summary["groups"]})
+    eval_seeds = sorted({str(g["config"]["eval"]["seed"]) for g in summary["groups"]})
+    seeds = sorted({s for g in summary["groups"] for s in g["seeds"]})
+    lines = [f"- Training budget per cell: **{', '.join(budgets) or 'none'}** frames/timesteps"
+             + (" (the same for every trained cell)" if len(budgets) == 1 else " (differs between cells)")
+             + (f"; not trained: {', '.join(untrained)}" if untrained else ""),
+             f"- Evaluation: {', '.join(episodes)} episodes per cell, eval seed {', '.join(eval_seeds)}",
+             f"- Training seeds finished: {', '.join(map(str, seeds)) or 'none'}"]  # fmt: skip
+    return lines
+
+
+def group_table(summary: dict[str, Any]) -> list[str]:
+    """The long table: one row per group, ours and the paper's value per metric."""
+    axes = list(summary["axes"])
+    has_paper = {m["name"] for g in summary["groups"] for m in summary["metrics"] if m["name"] in g["paper"]}
+    head = [*axes] if axes else ["group"]
+    head += ["algo", "n"]
+    for m in summary["metrics"]:
+        head.append(m["label"])
+        if m["name"] in has_paper:
+            head.append(f"{m['label']} (paper)")
+    rows = ["| " + " | ".join(_esc(h) for h in head) + " |", "|" + " --- |" * len(head)]
+    for g in summary["groups"]:
+        cells = [g["labels"][a] for a in axes] if axes else ["all"]
+        cells += [g["config"]["algo"], str(g["n_ok"])]
+        for m in summary["metrics"]:
+            cells.append(format_stat(g["stats"][m["name"]]))
+            if m["name"] in has_paper:
+                cells.append(_fmt_paper(g["paper"].get(m["name"])))
+        rows.append("| " + " | ".join(_esc(c) for c in cells) + " |")
+    return rows
+
+
+def pivot_tables(summary: dict[str, Any]) -> list[str]:
+    """Per metric: rows × columns axes (``report.pivot``), ``ours (paper p)``; one per other-axis value."""
+    pivot = summary["report"].get("pivot")
+    if not pivot:
+        return []
+    r_axis, c_axis = pivot["rows"], pivot["columns"]
+    axes = summary["axes"]
+    others = [a for a in axes if a not in (r_axis, c_axis)]
+    by_labels = {tuple(g["labels"][a] for a in axes): g for g in summary["groups"]}
+    out: list[str] = []
+    for m in summary["metrics"]:
+        for rest in product(*(axes[a] for a in others)):
+            title = f"### {m['label']}: {r_axis} × {c_axis}"
+            if others:
+                title += " (" + ", ".join(f"{a} = {v}" for a, v in zip(others, rest)) + ")"
+            out += ["", title, "", f"| {_esc(r_axis)} \\ {_esc(c_axis)} | " + " | ".join(_esc(c) for c in axes[c_axis]) + " |",
+                    "|" + " --- |" * (len(axes[c_axis]) + 1)]  # fmt: skip
+            for r in axes[r_axis]:
+                row = [r]
+                for c in axes[c_axis]:
+                    labels = {r_axis: r, c_axis: c, **dict(zip(others, rest))}
+                    g = by_labels.get(tuple(labels[a] for a in axes))
+                    if g is None:
+                        row.append("–")
+                        continue
+                    text = format_stat(g["stats"][m["name"]])
+                    if m["name"] in g["paper"]:
+                        text += f" (paper {_fmt_paper(g['paper'][m['name']])})"
+                    row.append(text)
+                out.append("| " + " | ".join(_esc(x) for x in row) + " |")
+    return out
+
+
+def _line_groups(summary: dict[str, Any], x_axis: str | None) -> tuple[list[str], dict[tuple, list[dict]]]:
+    """x labels and, per combination of the other axes, the groups in x order."""
+    axes = summary["axes"]
+    xs = axes[x_axis] if x_axis else ["all"]
+    lines: dict[tuple, list[dict]] = {}
+    for g in summary["groups"]:
+        key = tuple((a, g["labels"][a]) for a in axes if a != x_axis)
+        lines.setdefault(key, []).append(g)
+    return xs, lines
+
+
+def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
+    """``<metric>.png``: mean ± 95 % CI vs the x axis, ours solid, the paper's dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    axes = list(summary["axes"])
+    x_axis = summary["report"].get("x") or (summary["report"].get("pivot") or {}).get("columns") or (axes[0] if axes else None)
+    xs, lines = _line_groups(summary, x_axis)
+    paths = []
+    for m in summary["metrics"]:
+        fig, ax = plt.subplots(figsize=(max(5.0, 0.8 * len(xs) + 2), 3.6))
+        for i, (key, groups) in enumerate(lines.items()):
+            color = f"C{i % 10}"
+            label = ", ".join(f"{a}={v}" for a, v in key) or m["label"]
+            pos = {(g["labels"][x_axis] if x_axis else "all"): g for g in groups}
+            idx = [j for j, x in enumerate(xs) if x in pos and pos[x]["stats"][m["name"]]["n"]]
+            if idx:
+                st = [pos[xs[j]]["stats"][m["name"]] for j in idx]
+                mean = np.array([s["mean"] for s in st])
+                err = np.array([(s["ci95_high"] - s["ci95_low"]) / 2 for s in st])
+                ax.errorbar(idx, mean, yerr=err, color=color, marker="o", capsize=3, label=label)
+            pj = [j for j, x in enumerate(xs) if x in pos and m["name"] in pos[x]["paper"]]
+            if pj:
+                ax.plot(pj, [float(pos[xs[j]]["paper"][m["name"]]) for j in pj], color=color, ls="--",
+                        marker="x", alpha=0.7, label=f"{label} (paper)")  # fmt: skip
+        ax.set_xticks(range(len(xs)), xs)
+        ax.set_xlabel(x_axis or "")
+        ax.set_ylabel(m["label"])
+        ax.set_title(f"{summary['name']}: {m['label']} (mean ± 95% CI over seeds)", fontsize=9)
+        ax.grid(alpha=0.3)
+        if len(lines) > 1 or any(g["paper"] for g in summary["groups"]):
+            ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        path = out_dir / f"{m['name']}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def _mean_curve(sweep_dir: Path, group: dict[str, Any], col: str) -> tuple[np.ndarray, np.ndarray] | None:
+    runs = []
+    for cell_id in group["cells"]:
+        path = sweep_dir / "cells" / f"{cell_id}.json"
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        curve = rec.get("curve") or {}
+        if rec.get("status") == "ok" and col in curve:
+            x = curve.get("frames") or list(range(len(curve[col])))
+            runs.append((np.asarray(x, float), np.asarray(curve[col], float)))
+    if not runs:
+        return None
+    n = min(len(r[1]) for r in runs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (no episode ended yet)
+        y = np.nanmean(np.stack([r[1][:n] for r in runs]), axis=0)
+    return runs[0][0][:n], y
+
+
+def plot_curves(summary: dict[str, Any], sweep_dir: Path) -> list[Path]:
+    """``curve_<col>.png``: each group's training curve (mean over seeds); one panel per x-axis label."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = summary["report"].get("curves", DEFAULT_CURVES[summary["family"]])
+    axes = list(summary["axes"])
+    facet = summary["report"].get("x") or (summary["report"].get("pivot") or {}).get("columns") or (axes[0] if axes else None)
+    panels = summary["axes"][facet] if facet and len(axes) > 1 else [None]
+    paths = []
+    for col in cols:
+        curves = [(g, _mean_curve(sweep_dir, g, col)) for g in summary["groups"]]
+        if not any(c is not None for _, c in curves):
+            continue
+        fig, axs = plt.subplots(1, len(panels), figsize=(3.4 * len(panels) + 1, 3.2), squeeze=False, sharey=True)
+        for ax, panel in zip(axs[0], panels):
+            i = 0
+            for g, c in curves:
+                if c is None or (panel is not None and g["labels"][facet] != panel):
+                    continue
+                label = ", ".join(f"{a}={v}" for a, v in g["labels"].items() if a != facet or panel is None) or "all"
+                ax.plot(c[0], c[1], color=f"C{i % 10}", label=label, lw=1.2)
+                i += 1
+            ax.set_title(f"{facet} = {panel}" if panel is not None else f"{summary['name']}: {col}", fontsize=9)
+            ax.set_xlabel("frames")
+            ax.grid(alpha=0.3)
+            if i:
+                ax.legend(fontsize=6)
+        axs[0][0].set_ylabel(col)
+        fig.tight_layout()
+        path = sweep_dir / f"curve_{col}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def render_markdown(summary: dict[str, Any], plots: list[Path]) -> str:
+    """``report.md``'s text."""
+    name = summary["name"]
+    n_ok = sum(g["n_ok"] for g in summary["groups"])
+    n_pending = sum(g["n_pending"] for g in summary["groups"])
+    v = summary["versions"]
+    commit = summary.get("git_commit")
+    lines = [f"# Sweep `{name}`", ""]
+    if summary["description"]:
+        lines += [summary["description"].strip(), ""]
+    lines += [f"Produced by `embodied sweep --conf-file {summary['conf_file']}` and `embodied report results/{name}` "
+              f"(embodied-rl {v.get('embodied_envs', '?')}" + (f", commit `{commit[:10]}`" if commit else "") + ").", "",
+              *_budget_lines(summary),
+              f"- Cells: {summary['n_cells']} — {n_ok} ok, {len(summary['failed'])} failed, {n_pending} not run",
+              "- Entries: mean ± half-width of the 95 % Student-t confidence interval over seeds; "
+              "n = seeds that finished"]  # fmt: skip
+    if summary["paper_source"]:
+        lines.append(f"- Paper's numbers: {summary['paper_source']}" + (f" — {summary['paper_note']}" if summary["paper_note"] else ""))
+    lines += ["", "## Results", "", *group_table(summary)]
+    piv = pivot_tables(summary)
+    if piv:
+        lines += ["", "## Tables", *piv]
+    if plots:
+        lines += ["", "## Plots", ""]
+        lines += [f"![{p.stem}]({p.name})" for p in plots]
+    if summary["failed"]:
+        lines += ["", "## Failed cells", "", "| cell | labels | seed | error |", "| --- | --- | --- | --- |"]
+        for f in summary["failed"]:
+            labels = ", ".join(f"{a}={b}" for a, b in f["labels"].items())
+            err = (str(f["error"]).splitlines() or [""])[0][:300]
+            lines.append(f"| `{f['cell_id']}` | {_esc(labels)} | {f['seed']} | {_esc(err)} |")
+        lines += ["", f"Details (traceback, log tail) in `results/{name}/cells/<cell>.json`; "
+                      f"`embodied sweep --conf-file {summary['conf_file']} --resume` reruns them."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def write_report(sweep_dir: str | Path) -> Path:
+    """Write ``report.md``, ``summary.json`` and the PNG plots into ``sweep_dir``; returns report.md."""
+    sweep_dir = Path(sweep_dir)
+    summary = summarize(sweep_dir)
+    plots = plot_metrics(summary, sweep_dir) + plot_curves(summary, sweep_dir)
+    (sweep_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    out = sweep_dir / "report.md"
+    out.write_text(render_markdown(summary, plots))
+    return out

@@ -1,0 +1,181 @@
+"""Run a sweep's cells on Ray: local and in-process by default, or on an existing cluster.
+
+``results/<sweep>/`` receives:
+
+* ``sweep.json`` — the exact sweep config (YAML text and parsed), the package version, the cell list;
+* ``cells/<cell_id>.json`` — one record per cell (config, status, eval metrics, curve, timings,
+  error and traceback of a failed cell), written by the driver as each cell finishes;
+* ``runs/<cell_id>/`` — the cell's run folder, ``eval.json`` and ``cell.log`` (on the node that ran
+  it; on a multi-node cluster give the nodes a shared ``--results-dir``).
+
+A failed cell is recorded and the others go on; ``resume=True`` skips cells whose JSON says ``ok``
+(failed and missing cells run again).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import subprocess
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from embodied_algos.sweep.cell import _versions, run_cell
+from embodied_algos.sweep.config import Cell, SweepConfig, expand, load_sweep
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Atomic write: a reader (or an interrupted sweep) never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def load_cell_result(cells_dir: Path, cell_id: str) -> dict[str, Any] | None:
+    """The cell's JSON, or None when it is missing or unreadable (then the cell runs again)."""
+    path = cells_dir / f"{cell_id}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _git_commit() -> str | None:
+    with contextlib.suppress(Exception):
+        root = Path(__file__).resolve().parents[2]
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if out.returncode == 0:
+            return out.stdout.strip()
+    return None
+
+
+def sweep_manifest(cfg: SweepConfig, cells: list[Cell], extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What ``sweep.json`` holds: the exact config, versions, and every cell's id and config."""
+    return {
+        "name": cfg.name,
+        "description": cfg.description,
+        "conf_file": cfg.path,
+        "config_text": cfg.text,
+        "config": cfg.raw,
+        "axes": {a: list(labels) for a, labels in cfg.axes.items()},
+        "seeds": cfg.seeds,
+        "versions": _versions(),
+        "git_commit": _git_commit(),
+        "cells": [c.to_dict() for c in cells],
+        **(extra or {}),
+    }
+
+
+def _failed_record(cell: Cell, exc: BaseException, started: float) -> dict[str, Any]:
+    """A cell whose Ray task itself died (worker crash, out of memory, cancelled)."""
+    return {**cell.to_dict(), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+            "traceback": "".join(traceback.format_exception(exc)), "versions": _versions(),
+            "timings": {"total_s": time.time() - started}}  # fmt: skip
+
+
+def run_sweep(
+    conf_file: str | Path,
+    results_dir: str | Path = "results",
+    address: str | None = None,
+    max_concurrent: int | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run every cell of ``conf_file`` on Ray and write ``results/<sweep>/``.
+
+    Args:
+        conf_file: the sweep YAML (:mod:`embodied_algos.sweep.config`).
+        results_dir: parent of the sweep's folder ``<results_dir>/<name>/``.
+        address: an existing Ray cluster (``ray.init(address=...)``, the cluster as it is); None
+            starts a local Ray in-process with ``os.cpu_count()`` CPUs (or uses the Ray session this
+            process already has).
+        max_concurrent: cells in flight at once (default: the cluster's CPUs / ``cpus_per_cell``).
+        resume: skip cells whose JSON says ``ok``.
+        progress: a tqdm bar over cells with done / failed / running counts.
+
+    Returns:
+        ``{"sweep_dir", "total", "ok", "failed", "skipped", "failed_ids"}``.
+    """
+    import ray
+    from tqdm.auto import tqdm
+
+    cfg = load_sweep(conf_file)
+    cells = expand(cfg)
+    sweep_dir = Path(results_dir).resolve() / cfg.name
+    cells_dir, runs_dir = sweep_dir / "cells", sweep_dir / "runs"
+    cells_dir.mkdir(parents=True, exist_ok=True)
+    if max_concurrent is not None and max_concurrent < 1:
+        raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
+
+    todo: list[Cell] = []
+    skipped = 0
+    for cell in cells:
+        old = load_cell_result(cells_dir, cell.cell_id) if resume else None
+        if old is not None and old.get("status") == "ok":
+            skipped += 1
+        else:
+            todo.append(cell)
+
+    started_ray = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+        started_ray = True
+    try:
+        cluster_cpus = float(ray.cluster_resources().get("CPU", 1))
+        k = max_concurrent or max(1, int(cluster_cpus // cfg.cpus_per_cell))
+        _write_json(sweep_dir / "sweep.json", sweep_manifest(cfg, cells, {
+            "run": {"address": address or "local", "max_concurrent": k, "cluster_cpus": cluster_cpus,
+                    "resume": resume, "driver_host": platform.node(),
+                    "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}))  # fmt: skip
+        remote = ray.remote(max_calls=1 if cfg.fresh_worker else 0)(run_cell).options(
+            num_cpus=cfg.cpus_per_cell, name=f"sweep:{cfg.name}")  # fmt: skip
+        counts = {"ok": 0, "failed": 0}
+        failed_ids: list[str] = []
+        pending = list(reversed(todo))  # pop() from the end keeps the grid's order
+        running: dict[Any, tuple[Cell, float]] = {}
+        bar = tqdm(total=len(todo), desc=f"sweep {cfg.name}", unit="cell", disable=not progress)
+        try:
+            while pending or running:
+                while pending and len(running) < k:
+                    cell = pending.pop()
+                    ref = remote.remote(cell.to_dict(), str(runs_dir))
+                    running[ref] = (cell, time.time())
+                bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=len(running), skipped=skipped)
+                ready, _ = ray.wait(list(running), num_returns=1)
+                for ref in ready:
+                    cell, t0 = running.pop(ref)
+                    try:
+                        record = ray.get(ref)
+                    except Exception as exc:  # noqa: BLE001 - the task died; record it and go on
+                        record = _failed_record(cell, exc, t0)
+                    _write_json(cells_dir / f"{cell.cell_id}.json", record)
+                    ok = record.get("status") == "ok"
+                    counts["ok" if ok else "failed"] += 1
+                    if not ok:
+                        failed_ids.append(cell.cell_id)
+                        bar.write(f"cell {cell.cell_id} {cell.labels} seed={cell.seed} failed: "
+                                  f"{str(record.get('error')).splitlines()[0][:300]}")  # fmt: skip
+                    bar.update(1)
+                    bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=len(running), skipped=skipped)
+            bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=0, skipped=skipped)
+        finally:
+            for ref in running:  # interrupted: stop what is still running; resume picks it up
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
+            bar.close()
+    finally:
+        if started_ray:
+            ray.shutdown()
+    summary = {"sweep_dir": str(sweep_dir), "total": len(cells), "ok": counts["ok"], "failed": counts["failed"],
+               "skipped": skipped, "failed_ids": failed_ids}  # fmt: skip
+    print(f"sweep {cfg.name}: {counts['ok']} ok, {counts['failed']} failed, {skipped} skipped "
+          f"(of {len(cells)}) -> {sweep_dir}")  # fmt: skip
+    return summary

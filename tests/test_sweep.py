@@ -1,0 +1,182 @@
+"""The sweep runner and report: config checks, a tiny sweep on local Ray end to end, resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import embodied_envs
+from embodied_algos.evaluation import confidence_interval
+from embodied_algos.sweep.cell import cell_argv
+from embodied_algos.sweep.config import SweepConfigError, expand, load_sweep, parse_sweep
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+TINY = """\
+name: tiny
+description: 2 D_target values x 2 seeds, plus a variant with an invalid hyperparameter.
+algo: edpf_bdr
+env: embodied_envs/DeckSwarm-v0
+n_timesteps: 128
+env_kwargs: {num_agents: 2, max_cycles: 80}
+hyperparams: {num_envs: 4, rollout_len: 16, minibatch_size: 32, n_epochs: 1}
+eval: {n_episodes: 2}
+seeds: [0, 1]
+grid:
+  D_target:
+    variants:
+      "0.5": {hyperparams.D_target: 0.5}
+      "1": {hyperparams.D_target: 1.0}
+      bad: {hyperparams.D_target: -1.0}
+paper:
+  source: made-up numbers for the test
+  entries:
+    - {D_target: "1", success_rate: 50.0}
+report:
+  metrics: [{name: success_rate, label: success (%), scale: 100}, {name: cumulative_reward_mean, label: reward}]
+  curves: [D_current]
+"""
+
+
+def _parse(text: str):
+    return parse_sweep(yaml.safe_load(text), text=text)
+
+
+# --- config (no Ray) ---------------------------------------------------------------------------
+
+
+def test_cells_are_deterministic_with_stable_ids():
+    cells = expand(_parse(TINY))
+    assert len(cells) == 6
+    assert [c.labels["D_target"] for c in cells] == ["0.5", "0.5", "1", "1", "bad", "bad"]
+    assert [c.seed for c in cells] == [0, 1] * 3
+    assert [c.cell_id for c in cells] == [c.cell_id for c in expand(_parse(TINY))]
+    assert len({c.cell_id for c in cells}) == 6 and len({c.group_id for c in cells}) == 3
+    changed = expand(_parse(TINY.replace("n_epochs: 1", "n_epochs: 2")))
+    assert not {c.cell_id for c in cells} & {c.cell_id for c in changed}
+
+
+def test_unknown_keys_are_clear_errors():
+    with pytest.raises(SweepConfigError, match=r"unknown key 'sedes' \(did you mean 'seeds'\?\); allowed: name,"):
+        _parse(TINY + "sedes: [1]\n")
+    with pytest.raises(SweepConfigError, match="unknown key 'n_episode'.*allowed: n_episodes, seed"):
+        _parse(TINY.replace("eval: {n_episodes: 2}", "eval: {n_episode: 2}"))
+    with pytest.raises(SweepConfigError, match="unknown key 'hyperparam'"):
+        _parse(TINY.replace("hyperparams.D_target: 0.5", "hyperparam.D_target: 0.5"))
+    with pytest.raises(SweepConfigError, match="same configuration"):
+        _parse(TINY.replace("hyperparams.D_target: -1.0", "hyperparams.D_target: 1.0"))
+    with pytest.raises(SweepConfigError, match="D_target='2' is not a label"):
+        _parse(TINY.replace('{D_target: "1", success', '{D_target: "2", success'))
+
+
+def test_cell_argv_is_the_cli_command_line():
+    cell = expand(_parse(TINY))[0]
+    train, ev = cell_argv(cell.config, "LOG", "E.json", run_dir="RUN")
+    assert train[:9] == ["train", "--algo", "edpf_bdr", "--env", "embodied_envs/DeckSwarm-v0", "-n", "128", "--seed", "0"]
+    assert "D_target:0.5" in train and "num_agents:2" in train and train[-1] == "--no-progress"
+    assert ev[-2:] == ["--folder", "RUN"] and "--json" in ev
+    sac = {"algo": "residual_sac", "env": "embodied_envs/RJ45InsertionState-v0", "n_timesteps": 100, "seed": 3,
+           "env_kwargs": {}, "hyperparams": {"beta": 0.7}, "train_args": [], "eval": {"n_episodes": 5, "seed": 7}}
+    train, ev = cell_argv(sac, "LOG", "E.json", run_dir="RUN")
+    assert "beta:0.7" in train and "--no-progress" not in train and "--model" in ev
+    planner = {**sac, "algo": "planner", "hyperparams": {}}
+    train, ev = cell_argv(planner, "LOG", "E.json")
+    assert train is None and ev[ev.index("--seed") + 1] == "3007"
+
+
+@pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.yml")), ids=lambda p: p.stem)
+def test_shipped_experiments_parse(path):
+    cfg = load_sweep(path)
+    cells = expand(cfg)
+    assert cfg.name == path.stem and len(cfg.seeds) >= 3 and cells
+
+
+# --- a tiny sweep on local Ray ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ray_session():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def swept(ray_session, tmp_path_factory):
+    from embodied_algos.sweep.runner import run_sweep
+
+    root = tmp_path_factory.mktemp("sweep")
+    conf = root / "tiny.yml"
+    conf.write_text(TINY)
+    summary = run_sweep(conf, results_dir=root / "results", progress=False)
+    return conf, Path(summary["sweep_dir"]), summary
+
+
+def _cells(sweep_dir: Path) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in (sweep_dir / "cells").glob("*.json")}
+
+
+def test_sweep_records_every_cell_and_a_failure_does_not_stop_the_others(swept):
+    conf, sweep_dir, summary = swept
+    assert (summary["ok"], summary["failed"], summary["skipped"]) == (4, 2, 0)
+    manifest = json.loads((sweep_dir / "sweep.json").read_text())
+    assert manifest["config_text"] == conf.read_text()
+    assert manifest["versions"]["embodied_envs"] == embodied_envs.__version__
+    cells = _cells(sweep_dir)
+    assert set(cells) == {c["cell_id"] for c in manifest["cells"]}
+    for rec in cells.values():
+        if rec["labels"]["D_target"] == "bad":
+            assert rec["status"] == "failed"
+            assert "D_target must be a number >= 0" in rec["error"] and "Traceback" in rec["traceback"]
+        else:
+            assert rec["status"] == "ok", rec.get("error")
+            assert rec["eval"]["n_episodes"] == 2 and "success_rate" in rec["eval"]["metrics"]
+            assert rec["timings"]["train_s"] > 0 and rec["curve"]["frames"][-1] == 128
+            assert Path(rec["run_dir"]).name == "DeckSwarm-v0_1"
+
+
+def test_report_tables_match_the_json(swept):
+    from embodied_algos.sweep.report import write_report
+
+    _, sweep_dir, _ = swept
+    text = write_report(sweep_dir).read_text()
+    for png in ("success_rate.png", "cumulative_reward_mean.png", "curve_D_current.png"):
+        assert (sweep_dir / png).stat().st_size > 1000 and f"]({png})" in text
+    rows = {}
+    for line in text.splitlines():
+        parts = [p.strip() for p in line.strip("|").split("|")]
+        if line.startswith("| ") and parts[0] in ("0.5", "1", "bad"):
+            rows[parts[0]] = parts
+    cells = _cells(sweep_dir)
+    for label in ("0.5", "1"):
+        for col, (name, scale) in ((3, ("success_rate", 100)), (5, ("cumulative_reward_mean", 1))):
+            values = [r["eval"]["metrics"][name]["mean"] * scale for r in cells.values()
+                      if r["labels"]["D_target"] == label]  # fmt: skip
+            ci = confidence_interval(np.array(values))
+            assert rows[label][col] == f"{ci['mean']:.2f} ± {(ci['ci95_high'] - ci['ci95_low']) / 2:.2f}"
+        assert rows[label][2] == "2"
+    assert rows["1"][4] == "50.00" and rows["0.5"][4] == "–"  # the paper's column
+    assert rows["bad"][2] == "0" and "D_target must be a number >= 0" in text  # failed cells listed
+
+
+def test_resume_skips_finished_cells_and_reruns_a_deleted_one(swept):
+    from embodied_algos.sweep.runner import run_sweep
+
+    conf, sweep_dir, _ = swept
+    before = _cells(sweep_dir)
+    again = run_sweep(conf, results_dir=sweep_dir.parent, resume=True, progress=False)
+    assert (again["skipped"], again["ok"], again["failed"]) == (4, 0, 2)  # only the failed cells reran
+    ok_ids = sorted(k for k, r in before.items() if r["status"] == "ok")
+    (sweep_dir / "cells" / f"{ok_ids[0]}.json").unlink()
+    again = run_sweep(conf, results_dir=sweep_dir.parent, resume=True, progress=False)
+    assert (again["skipped"], again["ok"], again["failed"]) == (3, 1, 2)
+    after = _cells(sweep_dir)
+    assert after[ok_ids[0]]["status"] == "ok"
+    assert after[ok_ids[0]]["timings"] != before[ok_ids[0]]["timings"]  # it ran again
+    for k in ok_ids[1:]:
+        assert after[k] == before[k]  # untouched
