@@ -52,6 +52,11 @@ def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
     assert a_u.shape == (6,) and np.all(np.abs(a_u) <= 1)
     env.close()
 
+    # rl_zoo3's own enjoy runs the saved model (the executed blend) through `embodied enjoy`
+    rc = main(["enjoy", "--algo", "residual_sac", "--env", STATE_ID, "-f", str(tmp_path / "logs"), "--exp-id", "1",
+               "-n", "20", "--no-render", "--deterministic", "--env-kwargs", "horizon:30"])
+    assert rc == 0
+
     out = tmp_path / "eval.json"
     rc = main(["eval", "--algo", "residual_sac", "--env", STATE_ID, "--folder", str(run), "--n-episodes", "2",
                "--json", str(out)])

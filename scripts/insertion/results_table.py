@@ -1,0 +1,47 @@
+"""Markdown table of the insertion learning benchmark JSONs (for docs/insertion.md).
+
+    python scripts/insertion/results_table.py   # prints the table
+
+One row per ``benchmarks/results/insertion_learning_*.json``: the seeded evaluation closest to
+(not after) ``--at-minutes`` of training and the best one, beside the paper's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _fmt_point(p: dict | None) -> str:
+    if p is None:
+        return "—"
+    lo, hi = p["success_wilson95"]
+    return (f"{100 * p['success']:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] / {p['return']:.0f} / {p['mean_q']:.0f} "
+            f"({p['steps'] // 1000}k steps, {p['train_minutes']:.0f} min)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--results", default="benchmarks/results")
+    parser.add_argument("--at-minutes", type=float, default=None, help="also report the point at this budget")
+    args = parser.parse_args()
+    head = "| env | method | planner alone (same seeds) | best: success [95 % Wilson] / return / mean Q | last | reached 98.5 % |"
+    if args.at_minutes:
+        head = head[:-1] + f" at {args.at_minutes:g} min |"
+    print(head)
+    print("|" + " --- |" * (head.count("|") - 1))
+    for path in sorted(Path(args.results).glob("insertion_learning_*.json")):
+        d = json.loads(path.read_text())
+        f = d["first_reaching_target"]
+        reached = f"{f['steps']:,} steps, {f['train_minutes']:.1f} min" if f else f"no ({d['budget_minutes']:g} min)"
+        row = (f"| {d['env_id'].split('/')[-1]} | {d['algo']} | {100 * d['planner_success']:.0f} % | "
+               f"{_fmt_point(d['best'])} | {_fmt_point(d['final'])} | {reached} |")
+        if args.at_minutes:
+            pts = [p for p in d["curve"] if p["train_minutes"] <= args.at_minutes + 0.5]
+            row = row + f" {_fmt_point(pts[-1] if pts else None)} |"
+        print(row)
+
+
+if __name__ == "__main__":
+    main()
