@@ -28,9 +28,9 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import embodied_algos  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch is imported)
 from results_io import write_json  # noqa: E402
 
+import embodied_algos  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch is imported)
 from embodied_algos.residual_sac.evaluation import evaluate_insertion  # noqa: E402
 from embodied_algos.zoo import ZOO_CONFIGS, _hyperparam_overrides, run_zoo  # noqa: E402
 

@@ -23,11 +23,11 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import embodied_algos  # noqa: E402,F401
 import gymnasium as gym  # noqa: E402
 import torch  # noqa: E402
 from results_io import write_json  # noqa: E402
 
+import embodied_algos  # noqa: E402,F401
 from embodied_algos.residual_sac.residual_sac import ResidualSAC  # noqa: E402
 from embodied_algos.zoo import ZOO_CONFIGS, register_with_rl_zoo  # noqa: E402
 

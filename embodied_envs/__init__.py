@@ -22,7 +22,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # waiting costs little when idle. It only takes effect if set before torch is first imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from embodied_envs.registration import DECK_ENV_ID, INSERTION_ENV_IDS, INSERTION_STATE_ENV_IDS, register_all  # noqa: E402
+from embodied_envs.registration import (  # noqa: E402
+    DECK_ENV_ID,
+    INSERTION_ENV_IDS,
+    INSERTION_STATE_ENV_IDS,
+    register_all,
+)
 
 __version__ = "0.1.0"
 
