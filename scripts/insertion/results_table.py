@@ -28,7 +28,7 @@ def main() -> None:
     args = parser.parse_args()
     head = "| env | method | planner alone (same seeds) | best: success [95 % Wilson] / return / mean Q | last | reached 98.5 % |"
     if args.at_minutes:
-        head = head[:-1] + f" at {args.at_minutes:g} min |"
+        head = head + f" at {args.at_minutes:g} min |"
     print(head)
     print("|" + " --- |" * (head.count("|") - 1))
     for path in sorted(Path(args.results).glob("insertion_learning_*.json")):
