@@ -15,6 +15,7 @@ rate reaches ``--target``). The planner alone is evaluated on the same seeds for
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shlex
@@ -78,8 +79,6 @@ def main() -> None:
                           "--seed", str(args.seed), "-f", args.log_folder, "--num-threads", str(args.num_threads),
                           "--eval-freq", "-1", *(["-params", *args.hyperparams] if args.hyperparams else [])])
         wall = time.perf_counter() - t0
-    import json
-
     curve = json.loads(curve_path.read_text())
     first = next((p for p in curve["curve"] if p["success"] >= args.target), None)
     best = max(curve["curve"], key=lambda p: p["success"]) if curve["curve"] else None

@@ -29,20 +29,17 @@ from results_io import write_json  # noqa: E402
 
 import embodied_algos  # noqa: E402,F401
 from embodied_algos.residual_sac.residual_sac import ResidualSAC  # noqa: E402
-from embodied_algos.zoo import ZOO_CONFIGS, register_with_rl_zoo  # noqa: E402
+from embodied_algos.zoo import ZOO_CONFIGS, evaluated_yaml_value, register_with_rl_zoo  # noqa: E402
 
 PAPER_STEPS = 500 * 2500
 
 
 def build(env_id: str, buffer_size: int) -> ResidualSAC:
     """The shipped zoo configuration for ``env_id`` (policy_kwargs evaluated like rl_zoo3 does)."""
-    import rl_zoo3.exp_manager as exp_manager
-
     register_with_rl_zoo()
     section = dict(yaml.safe_load((ZOO_CONFIGS / "residual_sac.yml").read_text())[env_id])
     for key in ("policy_kwargs", "replay_buffer_class"):
-        if isinstance(section.get(key), str):
-            section[key] = eval(section[key], dict(vars(exp_manager)))  # noqa: S307
+        section[key] = evaluated_yaml_value(env_id, key, section.get(key))
     for key in ("n_timesteps", "env_kwargs"):
         section.pop(key, None)
     section["buffer_size"] = buffer_size

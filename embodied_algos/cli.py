@@ -278,7 +278,7 @@ def _eval_insertion(args: argparse.Namespace) -> int:
     else:
         if args.folder is None:
             raise SystemExit(f"--folder is required for --algo {args.algo}")
-        policy, run_kwargs = load_zoo_run(args.folder, args.algo, args.env, which=args.model)
+        policy, run_kwargs = load_zoo_run(args.folder, args.algo, which=args.model)
         env_kwargs = {**run_kwargs, **env_kwargs}
         out = Path(args.json) if args.json else Path(args.folder) / "eval.json"
     result = evaluate_insertion(policy, args.env, env_kwargs, n_episodes=args.n_episodes or 100,

@@ -157,8 +157,8 @@ def check_zoo_config(conf_file: str | Path, algo: str, env_id: str,
     where = f"{path} [{env_id}]"
     _check_keys(where, section, set(ZOO_KEYS) | _init_params(algo_cls))
     policy_cls = _policy_class(algo_cls, section.get("policy", "MlpPolicy"))
-    policy_kwargs = _evaluated(where, "policy_kwargs", section.get("policy_kwargs"))
-    _evaluated(where, "replay_buffer_class", section.get("replay_buffer_class"))
+    policy_kwargs = evaluated_yaml_value(where, "policy_kwargs", section.get("policy_kwargs"))
+    evaluated_yaml_value(where, "replay_buffer_class", section.get("replay_buffer_class"))
     if isinstance(policy_kwargs, dict) and policy_cls is not None:
         _check_keys(f"{where} policy_kwargs", policy_kwargs, _init_params(policy_cls) - {"observation_space", "action_space", "lr_schedule"})
         fe_kwargs = policy_kwargs.get("features_extractor_kwargs")
@@ -168,17 +168,15 @@ def check_zoo_config(conf_file: str | Path, algo: str, env_id: str,
     if algo == "residual_sac":
         from embodied_algos.residual_sac.blending import BetaSchedule
 
-        beta = section.get("beta", "phase")
         try:
-            if not (isinstance(beta, str) and beta in ("phase", "constant")):
-                BetaSchedule.from_spec(beta)
-            BetaSchedule(free=section.get("beta_free", 0.0), contact=section.get("beta_contact", 0.7))
+            BetaSchedule.from_args(section.get("beta", "phase"), section.get("beta_free", 0.0),
+                                   section.get("beta_contact", 0.7))
         except ValueError as err:
             raise ZooConfigError(f"{where}: {err}") from err
     return section
 
 
-def _evaluated(where: str, key: str, value: Any) -> Any:
+def evaluated_yaml_value(where: str, key: str, value: Any) -> Any:
     """A YAML string value evaluated exactly as rl_zoo3 will (in its exp_manager namespace)."""
     if not isinstance(value, str):
         return value

@@ -62,6 +62,20 @@ class BetaSchedule:
             return cls(**beta)
         raise ValueError(f"beta={beta!r} is not valid; give a number in [0, 1], 'phase' or a dict")
 
+    @classmethod
+    def from_args(cls, beta: BetaSchedule | float | str | dict[str, Any] = "phase", beta_free: float = 0.0,
+                  beta_contact: float = 0.7) -> BetaSchedule:
+        """The schedule of :class:`ResidualSAC`'s ``beta, beta_free, beta_contact`` arguments.
+
+        ``"phase"`` / ``"constant"`` take their values from ``beta_free`` / ``beta_contact``;
+        any other ``beta`` goes through :meth:`from_spec`. ``beta_free`` and ``beta_contact``
+        are range-checked either way.
+        """
+        phase_values = cls(free=beta_free, contact=beta_contact)
+        if isinstance(beta, str) and beta in BETA_MODES:
+            return cls(mode=beta, free=phase_values.free, contact=phase_values.contact, value=phase_values.contact)
+        return cls.from_spec(beta)
+
     def __call__(self, contact_phase: np.ndarray | int) -> np.ndarray:
         """Beta for each contact phase (same shape as ``contact_phase``)."""
         phase = np.asarray(contact_phase)

@@ -90,10 +90,15 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
             ret, steps, peak, qs, done = 0.0, 0, 0.0, [], False
             info: dict[str, Any] = {}
             while not done:
-                if has_critic:
-                    a_t = model.predict_rl(obs, deterministic) if hasattr(model, "predict_rl") else act(obs)
+                if has_critic and hasattr(model, "predict_rl"):  # ResidualSAC: a_t once, then the blend
+                    a_t = model.predict_rl(obs, deterministic)
                     qs.append(mean_q(model, obs, a_t))
-                obs, r, term, trunc, info = env.step(act(obs))
+                    action = model.blend(obs, a_t)
+                else:
+                    action = act(obs)
+                    if has_critic:  # plain SAC: the executed action is a_t
+                        qs.append(mean_q(model, obs, action))
+                obs, r, term, trunc, info = env.step(action)
                 ret += r
                 steps += 1
                 peak = max(peak, float(info.get("peak_force", 0.0)))

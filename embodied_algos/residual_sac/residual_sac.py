@@ -52,11 +52,7 @@ class ResidualSAC(SAC):
     def __init__(self, policy: str | type[BasePolicy], env: Any, beta: float | str | dict = "phase",
                  beta_free: float = 0.0, beta_contact: float = 0.7, _init_setup_model: bool = True,
                  **kwargs: Any) -> None:
-        if isinstance(beta, str) and beta in ("phase", "constant"):
-            spec: Any = {"mode": beta, "free": beta_free, "contact": beta_contact, "value": beta_contact}
-        else:
-            spec = beta
-        self.beta_schedule = BetaSchedule.from_spec(spec)
+        self.beta_schedule = BetaSchedule.from_args(beta, beta_free, beta_contact)
         super().__init__(policy, env, _init_setup_model=_init_setup_model, **kwargs)
         if _init_setup_model:
             check_residual_spaces(self.observation_space, self.action_space)

@@ -52,10 +52,9 @@ def model_path(folder: str | Path, which: str = "best") -> Path:
     raise FileNotFoundError(f"no model .zip in {folder} (expected rl_zoo3's <env>.zip or best_model.zip)")
 
 
-def load_zoo_run(folder: str | Path, algo: str, env_id: str, which: str = "best") -> tuple[Any, dict[str, Any]]:
+def load_zoo_run(folder: str | Path, algo: str, which: str = "best") -> tuple[Any, dict[str, Any]]:
     """``(model, env_kwargs)`` of an rl_zoo3 run of ``algo`` (any algorithm in rl_zoo3's table)."""
     from embodied_algos.zoo import _algo_class
 
-    del env_id  # the env is rebuilt by the caller from the id and these kwargs
     model = _algo_class(algo).load(model_path(folder, which), device="cpu")
     return model, run_env_kwargs(folder)

@@ -43,7 +43,7 @@ def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
 
     from embodied_algos.residual_sac.runs import load_zoo_run
 
-    model, env_kwargs = load_zoo_run(run, "residual_sac", STATE_ID, which="last")
+    model, env_kwargs = load_zoo_run(run, "residual_sac", which="last")
     assert env_kwargs == {"horizon": 30}
     assert model.beta_schedule.contact == 0.6  # the -params override reached the model
     env = gym.make(STATE_ID, **env_kwargs)
