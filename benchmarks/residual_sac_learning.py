@@ -19,6 +19,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import sys
 import tempfile
 import time
@@ -34,6 +35,15 @@ from results_io import write_json  # noqa: E402
 import embodied_algos  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch is imported)
 from embodied_algos.residual_sac.evaluation import evaluate_insertion  # noqa: E402
 from embodied_algos.zoo import ZOO_CONFIGS, _hyperparam_overrides, run_zoo  # noqa: E402
+
+
+def newest_run_dir(algo_folder: Path, env_id: str) -> Path:
+    """The run folder rl_zoo3 just wrote: ``<algo_folder>/<env id with '-' for '/'>_<newest k>``."""
+    prefix = env_id.replace("/", "-") + "_"
+    runs = [p for p in algo_folder.glob(prefix + "*") if p.is_dir() and p.name[len(prefix):].isdigit()]
+    if not runs:
+        raise FileNotFoundError(f"rl_zoo3 wrote no {prefix}<k> folder under {algo_folder}")
+    return max(runs, key=lambda p: int(p.name[len(prefix):]))
 
 
 def main() -> None:
@@ -63,10 +73,12 @@ def main() -> None:
     env_kwargs = {**(section.get("env_kwargs") or {}), **overrides.get("env_kwargs", {})}
     command = "python " + " ".join(shlex.quote(a) for a in sys.argv)
     curve_path = out.with_suffix(".curve.json")
+    best_model = out.with_suffix(".best_model.zip")  # moved into the rl_zoo3 run folder afterwards
     section["callback"] = [{"embodied_algos.residual_sac.callbacks.SeededEvalCallback": dict(
         env_id=args.env, out=str(curve_path), env_kwargs=env_kwargs, eval_freq=args.eval_freq,
         n_eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, budget_minutes=args.minutes,
-        target=args.target if args.stop_at_target else None, algo=label)}]
+        target=args.target if args.stop_at_target else None, algo=label,
+        best_model_path=str(best_model))}]
     section["n_timesteps"] = max(int(float(section["n_timesteps"])), 10**7)  # the clock ends the run
 
     planner = evaluate_insertion("planner", args.env, env_kwargs, n_episodes=args.eval_episodes,
@@ -79,6 +91,9 @@ def main() -> None:
                           "--seed", str(args.seed), "-f", args.log_folder, "--num-threads", str(args.num_threads),
                           "--eval-freq", "-1", *(["-params", *args.hyperparams] if args.hyperparams else [])])
         wall = time.perf_counter() - t0
+    run_dir = newest_run_dir(Path(args.log_folder) / args.algo, args.env)
+    if best_model.is_file():  # the best seeded model, where `embodied eval --model best` looks
+        shutil.move(best_model, run_dir / "best_model.zip")
     curve = json.loads(curve_path.read_text())
     first = next((p for p in curve["curve"] if p["success"] >= args.target), None)
     best = max(curve["curve"], key=lambda p: p["success"]) if curve["curve"] else None
@@ -91,7 +106,7 @@ def main() -> None:
         "first_reaching_target": first, "best": best, "final": curve["curve"][-1] if curve["curve"] else None,
         "train_steps_per_s": (curve["curve"][-1]["steps"] / (60 * curve["curve"][-1]["train_minutes"])
                               if curve["curve"] else None),
-        "curve": curve["curve"],
+        "run_dir": str(run_dir), "curve": curve["curve"],
     }
     write_json(result, out)
     curve_path.unlink()

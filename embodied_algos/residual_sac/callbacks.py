@@ -33,12 +33,15 @@ class SeededEvalCallback(BaseCallback):
         target: stop once the success rate reaches it (``None``: never stop early).
         algo: label stored in the JSON.
         extra: anything else to store in the JSON (command, config).
+        best_model_path: if given, the model with the highest success so far is saved there
+            (``.zip``; the first of equal ones), for later evaluations such as robustness.
     """
 
     def __init__(self, env_id: str, out: str | Path, env_kwargs: dict[str, Any] | None = None,
                  eval_freq: int = 5000, n_eval_episodes: int = 100, eval_seed: int = 100_000,
                  budget_minutes: float | None = None, target: float | None = None, algo: str = "",
-                 extra: dict[str, Any] | None = None, verbose: int = 1) -> None:
+                 extra: dict[str, Any] | None = None, best_model_path: str | Path | None = None,
+                 verbose: int = 1) -> None:
         super().__init__(verbose)
         if eval_freq < 1 or n_eval_episodes < 1:
             raise ValueError(f"eval_freq ({eval_freq}) and n_eval_episodes ({n_eval_episodes}) must be >= 1")
@@ -49,6 +52,8 @@ class SeededEvalCallback(BaseCallback):
         self.target, self.algo, self.extra = target, algo, dict(extra or {})
         self.curve: list[dict[str, Any]] = []
         self.reached: dict[str, Any] | None = None
+        self.best_model_path = None if best_model_path is None else Path(best_model_path)
+        self._best_success = -1.0
         self._train_s = 0.0
         self._eval_s = 0.0
         self._t0 = 0.0
@@ -80,6 +85,10 @@ class SeededEvalCallback(BaseCallback):
         if self.verbose:
             print(f"[seeded eval] {point['steps']:>8} steps  {point['train_minutes']:6.1f} min  "
                   f"success {point['success']:.3f}  return {point['return']:.1f}  Q {point['mean_q']:.1f}", flush=True)
+        if self.best_model_path is not None and point["success"] > self._best_success:
+            self._best_success = point["success"]
+            self.best_model_path.parent.mkdir(parents=True, exist_ok=True)
+            self.model.save(self.best_model_path)
         if self.target is not None and self.reached is None and point["success"] >= self.target:
             self.reached = point
         self._write()

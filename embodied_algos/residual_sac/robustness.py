@@ -1,0 +1,67 @@
+"""Robustness of trained insertion policies: success under perturbed conditions.
+
+A trained policy is evaluated, with the same seeded episodes, under the conditions it was trained
+in and under perturbed ones (issue 6): the receptacle pose estimate's noise doubled, and the
+part/receptacle friction at 50 % and 150 % of nominal (a fixed multiplier instead of the
+training range ``friction_range = (0.8, 1.2)``). The conditions are env kwargs layered on top of
+the run's own, so the perturbation is relative to whatever the run was trained with.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+from pathlib import Path
+from typing import Any
+
+from embodied_algos.residual_sac.evaluation import evaluate_insertion
+from embodied_envs.insertion.env import InsertionEnv
+
+_DEFAULTS = {k: p.default for k, p in inspect.signature(InsertionEnv.__init__).parameters.items()}
+
+#: condition name -> one-line description (the report's row labels)
+CONDITIONS = {
+    "nominal": "training conditions",
+    "pose_noise_x2": "receptacle pose-estimate noise doubled (position and yaw std)",
+    "friction_x0.5": "friction 50 % of nominal (fixed)",
+    "friction_x1.5": "friction 150 % of nominal (fixed)",
+}
+
+
+def condition_env_kwargs(name: str, run_env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The env kwargs of condition ``name`` for a run trained with ``run_env_kwargs``."""
+    base = dict(run_env_kwargs or {})
+    if name == "nominal":
+        return base
+    if name == "pose_noise_x2":
+        pos, yaw = base.get("pose_noise", _DEFAULTS["pose_noise"])
+        return {**base, "pose_noise": (2.0 * float(pos), 2.0 * float(yaw))}
+    if name in ("friction_x0.5", "friction_x1.5"):
+        scale = float(name.split("_x")[1])
+        return {**base, "friction_range": (scale, scale)}
+    raise ValueError(f"unknown robustness condition {name!r}; allowed: {list(CONDITIONS)}")
+
+
+def evaluate_robustness(policy: Any, env_id: str, run_env_kwargs: dict[str, Any] | None = None,
+                        conditions: list[str] | None = None, n_episodes: int = 100, seed: int = 100_000,
+                        algo: str = "", out_dir: str | Path | None = None,
+                        progress: bool = True) -> dict[str, dict[str, Any]]:
+    """Evaluate ``policy`` (as :func:`evaluate_insertion` takes it) under each condition.
+
+    Every condition uses the same episode seeds (``seed + k``). With ``out_dir``, each result is
+    written to ``<out_dir>/<algo>__<condition>.json``. Returns ``{condition: result}``.
+    """
+    names = list(conditions or CONDITIONS)
+    for name in names:  # fail before the first (long) evaluation
+        condition_env_kwargs(name, run_env_kwargs)
+    results = {}
+    for name in names:
+        out = None if out_dir is None else Path(out_dir) / f"{algo or 'policy'}__{name}.json"
+        result = evaluate_insertion(policy, env_id, condition_env_kwargs(name, run_env_kwargs),
+                                    n_episodes=n_episodes, seed=seed, algo=algo, out=None, progress=progress)
+        result["condition"] = name
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(result, indent=2))
+        results[name] = result
+    return results
