@@ -186,8 +186,39 @@ class CausalConvEncoder(nn.Module):
         return torch.tanh(self.head(h.transpose(1, 2))).transpose(1, 2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, C, T)`` raw sensor window -> ``(B, features_dim)`` (the newest step's features)."""
-        return self.step_features(x)[..., -1]
+        """``(B, C, T)`` raw sensor window -> ``(B, features_dim)`` (the newest step's features).
+
+        Equal to ``step_features(x)[..., -1]``, but each layer is evaluated only at the time steps
+        the newest output depends on (for T = 8 and dilations 1, 2, 4, 4: 4 + 2 + 2 + 1 positions
+        instead of 4 x 8), as one matmul over the gathered kernel taps: ~3x fewer FLOPs.
+        """
+        h = self.normalize(x)
+        for layer, act, taps in zip(self.convs[::2], self.convs[1::2], self._taps(x.shape[-1]), strict=True):
+            padded = torch.cat([h, h.new_zeros(*h.shape[:-1], 1)], dim=-1)  # index -1: the zero padding
+            cols = padded[:, :, taps].permute(0, 2, 1, 3).flatten(2)  # (B, |out|, C_in * K)
+            h = act(F.linear(cols, layer.weight.flatten(1), layer.bias)).transpose(1, 2)  # (B, C_out, |out|)
+        return torch.tanh(self.head(h[..., -1]))
+
+    def _taps(self, t: int) -> list[torch.Tensor]:
+        """Per layer, ``(|out|, K)`` indices into its computed inputs (plus a zero column at -1).
+
+        Row ``i`` lists, oldest first, the kernel taps of the ``i``-th output position the
+        newest output of a window of ``t`` steps depends on.
+        """
+        cache = self.__dict__.setdefault("_taps_cache", {})
+        if t not in cache:
+            layers = list(self.convs[::2])
+            needed, plan = [t - 1], []
+            for i in range(len(layers) - 1, -1, -1):
+                d, k = layers[i].dilation[0], layers[i].kernel_size[0]
+                # the first layer reads the whole window, the others what the layer below computed
+                inputs = list(range(t)) if i == 0 else sorted(
+                    {p - j * d for p in needed for j in range(k) if p - j * d >= 0})
+                plan.insert(0, torch.tensor([[inputs.index(p - j * d) if p - j * d >= 0 else -1
+                                              for j in range(k - 1, -1, -1)] for p in needed]))
+                needed = inputs
+            cache[t] = plan
+        return cache[t]
 
 
 class CausalConvAutoencoder(nn.Module):
@@ -317,6 +348,12 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             self.ft_encoder.eval()
             self.proprio_encoder.eval()
         return self
+
+    def share_frozen_cache(self, other: MultimodalExtractor) -> None:
+        """Use ``other``'s frozen-feature cache (both must hold the same frozen encoders)."""
+        if not (self.freeze_encoders and other.freeze_encoders):
+            raise ValueError("only extractors with frozen encoders can share their feature cache")
+        self.__dict__["_feature_cache"] = other.__dict__.setdefault("_feature_cache", {})
 
     def _frozen_features(self, name: str, encoder: nn.Module, x: torch.Tensor) -> torch.Tensor:
         # A frozen encoder is a fixed function, and one SAC update feeds the same batch tensor

@@ -73,3 +73,9 @@ class DrQSACPolicy(SACPolicy):
         self.critic_target = self.make_critic(features_extractor=None)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.set_training_mode(False)
+        online, target = self.critic.features_extractor, self.critic_target.features_extractor
+        if getattr(online, "freeze_encoders", False):
+            # frozen encoders are the same fixed function in the target (Polyak averaging of equal
+            # frozen weights changes nothing), so the target reuses the features the actor just
+            # computed at s' instead of evaluating the encoders a third time per update
+            target.share_frozen_cache(online)

@@ -65,3 +65,16 @@ def evaluate_robustness(policy: Any, env_id: str, run_env_kwargs: dict[str, Any]
             out.write_text(json.dumps(result, indent=2))
         results[name] = result
     return results
+
+
+def summary_table(summary: dict) -> str:
+    """Markdown: one row per condition, one column per policy (success % [Wilson 95 %])."""
+    policies = list(summary["policies"])
+    lines = ["| condition | " + " | ".join(policies) + " |", "| --- |" + " --- |" * len(policies)]
+    for cond in summary["conditions"]:
+        cells = []
+        for pol in policies:
+            s = summary["policies"][pol][cond]
+            cells.append(f"{s['success']:.0f} % [{s['wilson95'][0]:.0f}, {s['wilson95'][1]:.0f}]")
+        lines.append(f"| {cond}: {CONDITIONS[cond]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

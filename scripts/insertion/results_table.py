@@ -1,6 +1,6 @@
 """Markdown table of the insertion learning benchmark JSONs (for docs/insertion.md).
 
-    python scripts/insertion/results_table.py   # prints the table
+    python scripts/insertion/results_table.py [--at-minutes 20] [--out results/insertion_learning/table.md]
 
 One row per ``benchmarks/results/insertion_learning_*.json``: the seeded evaluation closest to
 (not after) ``--at-minutes`` of training and the best one, beside the paper's figures.
@@ -21,26 +21,38 @@ def _fmt_point(p: dict | None) -> str:
             f"({p['steps'] // 1000}k steps, {p['train_minutes']:.0f} min)")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--results", default="benchmarks/results")
-    parser.add_argument("--at-minutes", type=float, default=None, help="also report the point at this budget")
-    args = parser.parse_args()
+def learning_table(results: str | Path = "benchmarks/results", at_minutes: float | None = None) -> str:
+    """The markdown table of every ``insertion_learning_*.json`` in ``results``."""
     head = "| env | method | planner alone (same seeds) | best: success [95 % Wilson] / return / mean Q | last | reached 98.5 % |"
-    if args.at_minutes:
-        head = head + f" at {args.at_minutes:g} min |"
-    print(head)
-    print("|" + " --- |" * (head.count("|") - 1))
-    for path in sorted(Path(args.results).glob("insertion_learning_*.json")):
+    if at_minutes:
+        head = head + f" at {at_minutes:g} min |"
+    lines = [head, "|" + " --- |" * (head.count("|") - 1)]
+    for path in sorted(Path(results).glob("insertion_learning_*.json")):
+        if path.name.endswith(".curve.json"):  # a running benchmark's partial curve
+            continue
         d = json.loads(path.read_text())
         f = d["first_reaching_target"]
         reached = f"{f['steps']:,} steps, {f['train_minutes']:.1f} min" if f else f"no ({d['budget_minutes']:g} min)"
         row = (f"| {d['env_id'].split('/')[-1]} | {d['algo']} | {100 * d['planner_success']:.0f} % | "
                f"{_fmt_point(d['best'])} | {_fmt_point(d['final'])} | {reached} |")
-        if args.at_minutes:
-            pts = [p for p in d["curve"] if p["train_minutes"] <= args.at_minutes + 0.5]
+        if at_minutes:
+            pts = [p for p in d["curve"] if p["train_minutes"] <= at_minutes + 0.5]
             row = row + f" {_fmt_point(pts[-1] if pts else None)} |"
-        print(row)
+        lines.append(row)
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--results", default="benchmarks/results")
+    parser.add_argument("--at-minutes", type=float, default=None, help="also report the point at this budget")
+    parser.add_argument("--out", default=None, help="also write the table to this file")
+    args = parser.parse_args()
+    table = learning_table(args.results, args.at_minutes)
+    print(table, end="")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(table)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 import embodied_algos  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
-from embodied_algos.residual_sac.robustness import CONDITIONS, evaluate_robustness
+from embodied_algos.residual_sac.robustness import CONDITIONS, evaluate_robustness, summary_table
 from embodied_algos.residual_sac.runs import load_zoo_run
 
 
@@ -27,19 +27,6 @@ def _parse_run(spec: str) -> tuple[str, Path]:
     if not sep or not algo or not folder:
         raise SystemExit(f"--run {spec!r}: expected ALGO=RUN_DIR (e.g. residual_sac=logs/residual_sac/env_1)")
     return algo, Path(folder)
-
-
-def summary_table(summary: dict) -> str:
-    """Markdown: one row per condition, one column per policy (success % [Wilson 95 %])."""
-    policies = list(summary["policies"])
-    lines = ["| condition | " + " | ".join(policies) + " |", "| --- |" + " --- |" * len(policies)]
-    for cond in summary["conditions"]:
-        cells = []
-        for pol in policies:
-            s = summary["policies"][pol][cond]
-            cells.append(f"{s['success']:.0f} % [{s['wilson95'][0]:.0f}, {s['wilson95'][1]:.0f}]")
-        lines.append(f"| {cond}: {CONDITIONS[cond]} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -200,7 +200,20 @@ def test_causal_encoder_is_causal(channels, n_layers):
     x4 = x.clone()
     x4[:, :, -1] += 3.0
     assert not torch.allclose(enc(x4), enc(x))
-    assert torch.equal(enc(x), base[..., -1]) and enc(x).shape == (3, 12)
+    # forward evaluates only the positions the newest step depends on: the same numbers
+    assert enc(x).shape == (3, 12)
+    torch.testing.assert_close(enc(x), base[..., -1], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("channels,n_layers,window", [(6, 4, 8), (7, 5, 8), (3, 3, 5), (2, 1, 1), (4, 6, 12)])
+def test_newest_step_forward_equals_full_evaluation(channels, n_layers, window):
+    torch.manual_seed(1)
+    enc = CausalConvEncoder(channels, n_layers, hidden=16)
+    x = 3 * torch.randn(4, channels, window, requires_grad=True)
+    torch.testing.assert_close(enc(x), enc.step_features(x)[..., -1], rtol=1e-5, atol=1e-6)
+    g_fast = torch.autograd.grad(enc(x).sum(), x)[0]
+    g_full = torch.autograd.grad(enc.step_features(x)[..., -1].sum(), x)[0]
+    torch.testing.assert_close(g_fast, g_full, rtol=1e-4, atol=1e-6)
 
 
 # ----------------------------------------------------------------------------- pretraining
@@ -398,3 +411,25 @@ def test_frozen_feature_cache_is_exact_and_invalidated(obs_spaces, weights):
     obs["ft"].mul_(0.5)  # in place: the cached features must not be reused
     torch.testing.assert_close(frozen(obs), fresh(obs).detach())
     assert not torch.equal(frozen(obs), first)
+
+
+def test_target_critic_reuses_the_frozen_features(obs_spaces, weights):
+    from gymnasium import spaces as gspaces
+
+    from embodied_algos.residual_sac.policies import DrQSACPolicy
+
+    space = obs_spaces["state"]
+    policy = DrQSACPolicy(space, gspaces.Box(-1, 1, (6,)), lambda _: 1e-3, net_arch=[32, 32],
+                          features_extractor_kwargs=dict(encoder_weights=weights[0], freeze_encoders=True))
+    online, target = policy.critic.features_extractor, policy.critic_target.features_extractor
+    assert online is not target
+    obs = {k: torch.as_tensor(np.stack([space[k].sample() for _ in range(4)])) for k in ("ft", "proprio", "pose", "plan_action")}
+    obs["contact_phase"] = torch.nn.functional.one_hot(torch.tensor([0, 1, 1, 0]), 2).float()
+    from_online = online(obs)
+    cached = target(obs)  # served from the online extractor's cache
+    target.__dict__["_feature_cache"] = {}
+    torch.testing.assert_close(cached, target(obs))  # what the target computes itself
+    torch.testing.assert_close(cached, from_online)
+    fine_tuned = MultimodalExtractor(space, encoder_weights=weights[0], freeze_encoders=False)
+    with pytest.raises(ValueError, match="frozen"):
+        fine_tuned.share_frozen_cache(online)
