@@ -35,6 +35,10 @@ def test_block_parser_and_embedding(tmp_path):
         embed_results.embed("<!-- BEGIN missing.md -->\n<!-- END missing.md -->", tmp_path)
 
 
+def test_the_insertion_results_page_exists():
+    assert ROOT / "docs" / "results_insertion.md" in PAGES
+
+
 @pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
 def test_embedded_tables_equal_their_files(page):
     found = embed_results.blocks(page.read_text())
@@ -57,6 +61,8 @@ def test_robustness_tables_equal_their_json(summary):
             full = json.loads((summary.parent / f"{policy}__{condition}.json").read_text())
             assert s["success"] == pytest.approx(100 * full["metrics"]["success"]["mean"])
             assert s["success"] == pytest.approx(100 * sum(e["success"] for e in full["episodes"]) / full["n_episodes"])
+            assert s["peak_force"] == pytest.approx(full["metrics"]["peak_force"]["mean"])
+            assert full["n_episodes"] == data["n_episodes"] and full["seed"] == data["seed"]
 
 
 def test_learning_table_equals_the_benchmark_json():

@@ -67,14 +67,24 @@ def evaluate_robustness(policy: Any, env_id: str, run_env_kwargs: dict[str, Any]
     return results
 
 
+def condition_summary(result: dict[str, Any]) -> dict[str, Any]:
+    """The figures of one condition's evaluation that the robustness table shows."""
+    m = result["metrics"]
+    return {"success": 100 * m["success"]["mean"],
+            "wilson95": [100 * m["success"]["wilson95_low"], 100 * m["success"]["wilson95_high"]],
+            "return": m["return"]["mean"], "peak_force": m["peak_force"]["mean"],
+            "env_kwargs": result["env_kwargs"]}  # fmt: skip
+
+
 def summary_table(summary: dict) -> str:
-    """Markdown: one row per condition, one column per policy (success % [Wilson 95 %])."""
+    """Markdown: one row per condition, one column per policy (success % [Wilson 95 %], peak force)."""
     policies = list(summary["policies"])
-    lines = ["| condition | " + " | ".join(policies) + " |", "| --- |" + " --- |" * len(policies)]
+    lines = ["| condition | " + " | ".join(f"{p}: success [95 %], mean peak force" for p in policies) + " |",
+             "| --- |" + " --- |" * len(policies)]
     for cond in summary["conditions"]:
         cells = []
         for pol in policies:
             s = summary["policies"][pol][cond]
-            cells.append(f"{s['success']:.0f} % [{s['wilson95'][0]:.0f}, {s['wilson95'][1]:.0f}]")
+            cells.append(f"{s['success']:.0f} % [{s['wilson95'][0]:.0f}, {s['wilson95'][1]:.0f}], {s['peak_force']:.0f} N")
         lines.append(f"| {cond}: {CONDITIONS[cond]} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
