@@ -73,7 +73,8 @@ def main() -> None:
     env_kwargs = {**(section.get("env_kwargs") or {}), **overrides.get("env_kwargs", {})}
     command = "python " + " ".join(shlex.quote(a) for a in sys.argv)
     curve_path = out.with_suffix(".curve.json")
-    best_model = out.with_suffix(".best_model.zip")  # moved into the rl_zoo3 run folder afterwards
+    # the best seeded model: written under the log folder, moved into the run folder afterwards
+    best_model = Path(args.log_folder) / args.algo / f"best_seeded_{label}_{env_name}.zip"
     section["callback"] = [{"embodied_algos.residual_sac.callbacks.SeededEvalCallback": dict(
         env_id=args.env, out=str(curve_path), env_kwargs=env_kwargs, eval_freq=args.eval_freq,
         n_eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, budget_minutes=args.minutes,

@@ -33,7 +33,6 @@ embodied_envs/SFPInsertion-v0:
 
 embodied_envs/RJ45InsertionState-v0: &state
   n_timesteps: 100000
-  env_kwargs: {action_scale: [0.005, 0.03]}   # 5 mm / 0.03 rad per unit action (default 0.01 / 0.05): finer residual corrections
   policy: DrQPolicy
   beta: phase
   beta_free: 0.0
@@ -51,5 +50,4 @@ embodied_envs/RJ45InsertionState-v0: &state
 
 embodied_envs/SFPInsertionState-v0:
   <<: *state
-  env_kwargs: {}                     # the default 10 mm / 0.05 rad scale (the finer one is untried on SFP)
   policy_kwargs: "dict(net_arch=[256, 256], features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True))"

@@ -42,13 +42,30 @@ def learning_table(results: str | Path = "benchmarks/results", at_minutes: float
     return "\n".join(lines) + "\n"
 
 
+def eval_table(results: str | Path = "results/insertion_eval") -> str:
+    """Markdown table of the ``embodied eval`` JSONs in ``results`` (``<env>__<label>__<n>eps.json``)."""
+    lines = ["| env | policy | episodes (seeds) | success [95 % Wilson] | return | mean Q | mean peak force |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for path in sorted(Path(results).glob("*__*__*.json")):
+        d = json.loads(path.read_text())
+        env, label, _ = path.stem.split("__")
+        m = d["metrics"]
+        s = m["success"]
+        lines.append(f"| {env} | {label} | {d['n_episodes']} ({d['seed']}-{d['seed'] + d['n_episodes'] - 1}) | "
+                     f"{100 * s['mean']:.1f} % [{100 * s['wilson95_low']:.1f}, {100 * s['wilson95_high']:.1f}] | "
+                     f"{m['return']['mean']:.0f} | {m['mean_q']['mean']:.0f} | {m['peak_force']['mean']:.0f} N |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--results", default="benchmarks/results")
     parser.add_argument("--at-minutes", type=float, default=None, help="also report the point at this budget")
     parser.add_argument("--out", default=None, help="also write the table to this file")
+    parser.add_argument("--evals", default=None, metavar="DIR",
+                        help="instead: the table of the `embodied eval` JSONs in DIR (results/insertion_eval)")
     args = parser.parse_args()
-    table = learning_table(args.results, args.at_minutes)
+    table = eval_table(args.evals) if args.evals else learning_table(args.results, args.at_minutes)
     print(table, end="")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
