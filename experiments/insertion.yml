@@ -1,7 +1,7 @@
 # Insertion in state mode: planner alone, plain SAC, ResidualSAC with the phase beta (0 free space,
 # 0.7 in contact) and with a constant beta = 0.7, on RJ45 and SFP (2 x 4 x 5 = 40 cells).
 #   embodied sweep --conf-file experiments/insertion.yml && embodied report results/insertion
-# Budgets are zoo_configs/{residual_sac,sac}.yml's State-id settings (60k timesteps per cell).
+# Budgets are zoo_configs/{residual_sac,sac}.yml's State-id settings (100k timesteps per cell: what 60 minutes on one core holds).
 name: insertion
 description: >-
   Planner alone, SAC, ResidualSAC (phase beta) and ResidualSAC (constant beta = 0.7) on the RJ45 and
@@ -9,7 +9,7 @@ description: >-
   model of each run evaluated on 100 seeded episodes. The planner is not trained: its seed picks
   the evaluation episodes.
 env: embodied_envs/RJ45InsertionState-v0
-n_timesteps: 60000
+n_timesteps: 100000
 eval: {n_episodes: 100, seed: 10000, model: best}
 seeds: [0, 1, 2, 3, 4]
 fresh_worker: true    # MuJoCo and rl_zoo3 keep process-wide state: one process per cell

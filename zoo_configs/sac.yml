@@ -30,7 +30,7 @@ embodied_envs/SFPInsertion-v0:
   policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=False))"
 
 embodied_envs/RJ45InsertionState-v0: &state
-  n_timesteps: 60000
+  n_timesteps: 100000
   policy: embodied_algos.residual_sac.policies.DrQSACPolicy
   batch_size: 256
   learning_rate: !!float 1e-3
