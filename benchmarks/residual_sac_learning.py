@@ -34,16 +34,8 @@ from results_io import write_json  # noqa: E402
 
 import embodied_algos  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch is imported)
 from embodied_algos.residual_sac.evaluation import evaluate_insertion  # noqa: E402
+from embodied_algos.sweep.cell import find_run_dir  # noqa: E402
 from embodied_algos.zoo import ZOO_CONFIGS, _hyperparam_overrides, run_zoo  # noqa: E402
-
-
-def newest_run_dir(algo_folder: Path, env_id: str) -> Path:
-    """The run folder rl_zoo3 just wrote: ``<algo_folder>/<env id with '-' for '/'>_<newest k>``."""
-    prefix = env_id.replace("/", "-") + "_"
-    runs = [p for p in algo_folder.glob(prefix + "*") if p.is_dir() and p.name[len(prefix):].isdigit()]
-    if not runs:
-        raise FileNotFoundError(f"rl_zoo3 wrote no {prefix}<k> folder under {algo_folder}")
-    return max(runs, key=lambda p: int(p.name[len(prefix):]))
 
 
 def main() -> None:
@@ -72,9 +64,11 @@ def main() -> None:
     overrides = _hyperparam_overrides(["-params", *args.hyperparams]) if args.hyperparams else {}
     env_kwargs = {**(section.get("env_kwargs") or {}), **overrides.get("env_kwargs", {})}
     command = "python " + " ".join(shlex.quote(a) for a in sys.argv)
-    curve_path = out.with_suffix(".curve.json")
-    # the best seeded model: written under the log folder, moved into the run folder afterwards
-    best_model = Path(args.log_folder) / args.algo / f"best_seeded_{label}_{env_name}.zip"
+    # the running curve and the best seeded model live under the log folder (the model is moved
+    # into the run folder afterwards), never beside the results the tables read
+    work = Path(args.log_folder) / args.algo
+    curve_path = work / f"curve_{label}_{env_name}.json"
+    best_model = work / f"best_seeded_{label}_{env_name}.zip"
     section["callback"] = [{"embodied_algos.residual_sac.callbacks.SeededEvalCallback": dict(
         env_id=args.env, out=str(curve_path), env_kwargs=env_kwargs, eval_freq=args.eval_freq,
         n_eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, budget_minutes=args.minutes,
@@ -92,7 +86,7 @@ def main() -> None:
                           "--seed", str(args.seed), "-f", args.log_folder, "--num-threads", str(args.num_threads),
                           "--eval-freq", "-1", *(["-params", *args.hyperparams] if args.hyperparams else [])])
         wall = time.perf_counter() - t0
-    run_dir = newest_run_dir(Path(args.log_folder) / args.algo, args.env)
+    run_dir = find_run_dir(args.log_folder, args.algo, args.env)
     if best_model.is_file():  # the best seeded model, where `embodied eval --model best` looks
         shutil.move(best_model, run_dir / "best_model.zip")
     curve = json.loads(curve_path.read_text())

@@ -24,6 +24,7 @@ def _load_script(rel: str):
 
 
 embed_results = _load_script("scripts/embed_results.py")
+results_table = _load_script("scripts/insertion/results_table.py")
 
 
 def test_block_parser_and_embedding(tmp_path):
@@ -66,13 +67,11 @@ def test_robustness_tables_equal_their_json(summary):
 
 
 def test_learning_table_equals_the_benchmark_json():
-    mod = _load_script("scripts/insertion/results_table.py")
     table = ROOT / "results" / "insertion_learning" / "table.md"
-    assert table.read_text() == mod.learning_table(ROOT / "benchmarks" / "results", at_minutes=20)
+    assert table.read_text() == results_table.learning_table(ROOT / "benchmarks" / "results", at_minutes=20)
 
 
 def test_fresh_seed_eval_table_equals_the_eval_json():
-    mod = _load_script("scripts/insertion/results_table.py")
     table = ROOT / "results" / "insertion_eval" / "table.md"
-    assert table.read_text() == mod.eval_table(ROOT / "results" / "insertion_eval")
+    assert table.read_text() == results_table.eval_table(ROOT / "results" / "insertion_eval")
     assert table.read_text().count("\n") >= 3  # a header, a rule and at least one policy

@@ -51,14 +51,13 @@ def evaluate_robustness(policy: Any, env_id: str, run_env_kwargs: dict[str, Any]
     Every condition uses the same episode seeds (``seed + k``). With ``out_dir``, each result is
     written to ``<out_dir>/<algo>__<condition>.json``. Returns ``{condition: result}``.
     """
-    names = list(conditions or CONDITIONS)
-    for name in names:  # fail before the first (long) evaluation
-        condition_env_kwargs(name, run_env_kwargs)
+    # every condition is resolved before the first (long) evaluation, so a bad name fails at once
+    kwargs = {name: condition_env_kwargs(name, run_env_kwargs) for name in conditions or CONDITIONS}
     results = {}
-    for name in names:
+    for name, env_kwargs in kwargs.items():
         out = None if out_dir is None else Path(out_dir) / f"{algo or 'policy'}__{name}.json"
-        result = evaluate_insertion(policy, env_id, condition_env_kwargs(name, run_env_kwargs),
-                                    n_episodes=n_episodes, seed=seed, algo=algo, out=None, progress=progress)
+        result = evaluate_insertion(policy, env_id, env_kwargs, n_episodes=n_episodes, seed=seed, algo=algo,
+                                    progress=progress)
         result["condition"] = name
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)

@@ -75,12 +75,18 @@ def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | P
     return train, evaluate
 
 
-def find_run_dir(log_folder: str | Path, algo: str) -> Path:
-    """The run folder ``train`` wrote: ``<log_folder>/<algo>/<EnvName>_<k>`` (the newest k)."""
+def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None) -> Path:
+    """The run folder ``train`` wrote: ``<log_folder>/<algo>/<EnvName>_<k>`` (the newest k).
+
+    With ``env_id``, only that env's folders count (rl_zoo3 names them after the id with ``-``
+    for ``/``), so runs of several envs under one log folder do not mix.
+    """
     base = Path(log_folder) / algo
-    runs = [p for p in base.glob("*_*") if p.is_dir() and p.name.rsplit("_", 1)[-1].isdigit()]
+    prefix = None if env_id is None else env_id.replace("/", "-")
+    runs = [p for p in base.glob("*_*") if p.is_dir() and p.name.rsplit("_", 1)[-1].isdigit()
+            and (prefix is None or p.name.rsplit("_", 1)[0] == prefix)]
     if not runs:
-        raise FileNotFoundError(f"train wrote no run folder under {base}")
+        raise FileNotFoundError(f"train wrote no run folder under {base}" + (f" for {env_id}" if env_id else ""))
     return max(runs, key=lambda p: int(p.name.rsplit("_", 1)[-1]))
 
 

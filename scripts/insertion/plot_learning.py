@@ -32,8 +32,6 @@ def main() -> None:
     args = parser.parse_args()
     runs = defaultdict(list)
     for path in sorted(Path(args.results).glob("insertion_learning_*.json")):
-        if path.name.endswith(".curve.json"):  # a running benchmark's partial curve
-            continue
         data = json.loads(path.read_text())
         runs[data["env_id"]].append(data)
     for env_id, group in runs.items():

@@ -28,8 +28,6 @@ def learning_table(results: str | Path = "benchmarks/results", at_minutes: float
         head = head + f" at {at_minutes:g} min |"
     lines = [head, "|" + " --- |" * (head.count("|") - 1)]
     for path in sorted(Path(results).glob("insertion_learning_*.json")):
-        if path.name.endswith(".curve.json"):  # a running benchmark's partial curve
-            continue
         d = json.loads(path.read_text())
         f = d["first_reaching_target"]
         reached = f"{f['steps']:,} steps, {f['train_minutes']:.1f} min" if f else f"no ({d['budget_minutes']:g} min)"
