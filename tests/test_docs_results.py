@@ -75,3 +75,33 @@ def test_fresh_seed_eval_table_equals_the_eval_json():
     table = ROOT / "results" / "insertion_eval" / "table.md"
     assert table.read_text() == results_table.eval_table(ROOT / "results" / "insertion_eval")
     assert table.read_text().count("\n") >= 3  # a header, a rule and at least one policy
+
+
+def test_seed_table_equals_the_benchmark_json():
+    table = ROOT / "results" / "insertion_learning" / "seeds.md"
+    assert table.read_text() == results_table.seed_table(ROOT / "benchmarks" / "results", at_minutes=20)
+
+
+def test_seed_table_groups_runs_that_differ_only_by_seed(tmp_path):
+    def run(algo: str, seed: int, final: float) -> dict:
+        point = {"success": final, "return": 100.0 * final, "mean_q": 50.0, "train_minutes": 60.0}
+        return {"env_id": "embodied_envs/E-v0", "algo": algo, "seed": seed, "budget_minutes": 60,
+                "first_reaching_target": None, "best": point, "final": point, "curve": [point]}
+
+    for algo, seed, final in (("rs", 0, 0.90), ("rs_seed1", 1, 0.94), ("rs_seed2", 2, 0.98), ("sac", 0, 0.5)):
+        (tmp_path / f"insertion_learning_{algo}_E-v0.json").write_text(json.dumps(run(algo, seed, final)))
+    rows = {line.split(" | ")[1]: line for line in results_table.seed_table(tmp_path).splitlines()[2:]}
+    assert set(rows) == {"rs", "sac"}
+    # mean 94 %, t(2) 95 % half-width = 4.303 * 4 / sqrt(3) = 9.94
+    assert "| 0, 1, 2 |" in rows["rs"] and "| 94.0 % [84.1, 103.9] |" in rows["rs"]
+    assert "| 50.0 % |" in rows["sac"] and "0/1" in rows["sac"]
+
+
+SWEEPS = sorted((ROOT / "results").glob("*/sweep.json"))
+
+
+@pytest.mark.parametrize("manifest", SWEEPS, ids=[p.parent.name for p in SWEEPS])
+def test_sweep_tables_equal_their_cells(manifest):
+    from embodied_algos.sweep.report import summarize, tables_markdown
+
+    assert (manifest.parent / "tables.md").read_text() == tables_markdown(summarize(manifest.parent))

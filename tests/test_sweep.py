@@ -162,6 +162,9 @@ def test_report_tables_match_the_json(swept):
         assert rows[label][2] == "2"
     assert rows["1"][4] == "50.00" and rows["0.5"][4] == "–"  # the paper's column
     assert rows["bad"][2] == "0" and "D_target must be a number >= 0" in text  # failed cells listed
+    tables = (sweep_dir / "tables.md").read_text()  # what the docs embed: the same tables, nothing else
+    assert tables.splitlines()[0] in text and all(line in text for line in tables.splitlines())
+    assert "# Sweep" not in tables and "![" not in tables
 
 
 def test_resume_skips_finished_cells_and_reruns_a_deleted_one(swept):

@@ -52,6 +52,20 @@ def mean_q(model: Any, obs: dict[str, np.ndarray], rl_action: np.ndarray) -> flo
     return float(th.min(th.cat(qs, dim=1)).item())
 
 
+def final_state(env: gym.Env) -> dict[str, float]:
+    """Where an episode ended, for failure analysis: the part tip relative to the receptacle.
+
+    ``l_x_mm`` is the remaining insertion distance (``depth`` at the mouth, ``0`` seated),
+    ``lateral_mm`` the tip's distance from the insertion axis, ``tilt_deg`` the part's tilt,
+    ``inside`` whether the tip is within the aperture below the mouth, ``force`` the wrist force.
+    """
+    sim = env.unwrapped.sim
+    st = sim.insertion_state()
+    return {"l_x_mm": 1e3 * st.l_x, "lateral_mm": 1e3 * math.hypot(st.l_y, st.l_z),
+            "tilt_deg": math.degrees(st.tilt), "inside": float(st.inside), "force": st.force,
+            "depth_mm": 1e3 * sim.geometry.depth}
+
+
 def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: dict[str, Any] | None = None,
                        n_episodes: int = 100, seed: int = 100_000, algo: str = "", deterministic: bool = True,
                        out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
@@ -106,7 +120,8 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
             episodes.append({"success": float(bool(info.get("is_success", False))), "return": ret,
                              "steps": float(steps), "peak_force": peak,
                              "sim_diverged": float(bool(info.get("sim_diverged", False))),
-                             "mean_q": float(np.mean(qs)) if qs else math.nan})
+                             "mean_q": float(np.mean(qs)) if qs else math.nan,
+                             "final": final_state(env)})
     finally:
         env.close()
     successes = int(sum(e["success"] for e in episodes))

@@ -7,6 +7,7 @@ numbers (the sweep's ``paper:`` block) stand beside ours. Writes::
 
     results/<sweep>/report.md        tables, plots, failed cells, the commands that made them
     results/<sweep>/summary.json     every number in the tables (what the docs quote)
+    results/<sweep>/tables.md        the tables alone, for the docs to embed
     results/<sweep>/<metric>.png     metric vs the x axis, one line per other-axis combination
     results/<sweep>/curve_<col>.png  training curves (progress.csv columns), mean over seeds
 """
@@ -350,12 +351,18 @@ def render_markdown(summary: dict[str, Any], plots: list[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def tables_markdown(summary: dict[str, Any]) -> str:
+    """The group table and the pivot tables alone (``tables.md``, what ``docs/results_*.md`` embed)."""
+    return "\n".join([*group_table(summary), *pivot_tables(summary)]) + "\n"
+
+
 def write_report(sweep_dir: str | Path) -> Path:
-    """Write ``report.md``, ``summary.json`` and the PNG plots into ``sweep_dir``; returns report.md."""
+    """Write ``report.md``, ``tables.md``, ``summary.json`` and the PNG plots into ``sweep_dir``; returns report.md."""
     sweep_dir = Path(sweep_dir)
     summary = summarize(sweep_dir)
     plots = plot_metrics(summary, sweep_dir) + plot_curves(summary, sweep_dir)
     (sweep_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    (sweep_dir / "tables.md").write_text(tables_markdown(summary))
     out = sweep_dir / "report.md"
     out.write_text(render_markdown(summary, plots))
     return out

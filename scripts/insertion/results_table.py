@@ -4,13 +4,23 @@
 
 One row per ``benchmarks/results/insertion_learning_*.json``: the seeded evaluation closest to
 (not after) ``--at-minutes`` of training and the best one, beside the paper's figures.
+``--over-seeds`` instead groups the runs that differ only by seed (a ``_seed<k>`` tag) and gives
+the mean and Student-t 95 % interval over seeds.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
+from collections import defaultdict
 from pathlib import Path
+
+import numpy as np
+
+from embodied_algos.evaluation import confidence_interval
+
+_SEED_TAG = re.compile(r"_seed\d+$")
 
 
 def _fmt_point(p: dict | None) -> str:
@@ -40,6 +50,45 @@ def learning_table(results: str | Path = "benchmarks/results", at_minutes: float
     return "\n".join(lines) + "\n"
 
 
+def _over_seeds(values: list[float], scale: float = 100.0, unit: str = " %") -> str:
+    ci = confidence_interval(np.asarray(values, dtype=float) * scale)
+    if ci["n"] < 2:
+        return f"{ci['mean']:.1f}{unit}"
+    return f"{ci['mean']:.1f}{unit} [{ci['ci95_low']:.1f}, {ci['ci95_high']:.1f}]"
+
+
+def seed_table(results: str | Path = "benchmarks/results", at_minutes: float = 20.0) -> str:
+    """Markdown table over seeds: runs whose method differs only by a ``_seed<k>`` tag are one row.
+
+    Each cell is the mean over seeds with its Student-t 95 % interval (the spread between runs, not
+    between episodes); "reached 98.5 %" counts the seeds whose seeded evaluation got there.
+    """
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for path in sorted(Path(results).glob("insertion_learning_*.json")):
+        d = json.loads(path.read_text())
+        groups[(d["env_id"].split("/")[-1], _SEED_TAG.sub("", d["algo"]))].append(d)
+    lines = [f"| env | method | seeds | budget | final success | final return | final mean Q | best success "
+             f"| success at {at_minutes:g} min | reached 98.5 % |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for (env, method), runs in sorted(groups.items()):
+        runs.sort(key=lambda d: d["seed"])
+        at = []
+        for d in runs:
+            pts = [p for p in d["curve"] if p["train_minutes"] <= at_minutes + 0.5]
+            at.append(pts[-1]["success"] if pts else float("nan"))
+        reached = [d["first_reaching_target"] for d in runs]
+        hits = [f"seed {d['seed']}: {r['train_minutes']:.0f} min" for d, r in zip(runs, reached) if r]
+        budgets = sorted({f"{d['budget_minutes']:g} min" for d in runs})
+        lines.append(
+            f"| {env} | {method} | {', '.join(str(d['seed']) for d in runs)} | {', '.join(budgets)} | "
+            f"{_over_seeds([d['final']['success'] for d in runs])} | "
+            f"{_over_seeds([d['final']['return'] for d in runs], 1.0, '')} | "
+            f"{_over_seeds([d['final']['mean_q'] for d in runs], 1.0, '')} | "
+            f"{_over_seeds([d['best']['success'] for d in runs])} | {_over_seeds(at)} | "
+            f"{len(hits)}/{len(runs)}{' (' + '; '.join(hits) + ')' if hits else ''} |")
+    return "\n".join(lines) + "\n"
+
+
 def eval_table(results: str | Path = "results/insertion_eval") -> str:
     """Markdown table of the ``embodied eval`` JSONs in ``results`` (``<env>__<label>__<n>eps.json``)."""
     lines = ["| env | policy | episodes (seeds) | success [95 % Wilson] | return | mean Q | mean peak force |",
@@ -62,8 +111,15 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="also write the table to this file")
     parser.add_argument("--evals", default=None, metavar="DIR",
                         help="instead: the table of the `embodied eval` JSONs in DIR (results/insertion_eval)")
+    parser.add_argument("--over-seeds", action="store_true",
+                        help="instead: one row per method, mean and 95 %% interval over its seeds")
     args = parser.parse_args()
-    table = eval_table(args.evals) if args.evals else learning_table(args.results, args.at_minutes)
+    if args.evals:
+        table = eval_table(args.evals)
+    elif args.over_seeds:
+        table = seed_table(args.results, args.at_minutes or 20.0)
+    else:
+        table = learning_table(args.results, args.at_minutes)
     print(table, end="")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

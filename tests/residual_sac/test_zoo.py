@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -61,6 +62,12 @@ def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
     rc = main(["eval", "--algo", "residual_sac", "--env", STATE_ID, "--folder", str(run), "--n-episodes", "2",
                "--json", str(out)])
     assert rc == 0 and out.is_file()
+    episodes = json.loads(out.read_text())["episodes"]
+    for ep in episodes:  # where each episode ended, for failure analysis
+        final = ep["final"]
+        assert set(final) == {"l_x_mm", "lateral_mm", "tilt_deg", "inside", "force", "depth_mm"}
+        assert final["inside"] in (0.0, 1.0) and final["lateral_mm"] >= 0.0
+        assert ep["success"] == 0.0 or (final["inside"] == 1.0 and final["l_x_mm"] < final["depth_mm"])
 
 
 @pytest.mark.parametrize(("patch", "message"), [
