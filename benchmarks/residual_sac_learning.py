@@ -86,7 +86,7 @@ def main() -> None:
                           "--seed", str(args.seed), "-f", args.log_folder, "--num-threads", str(args.num_threads),
                           "--eval-freq", "-1", *(["-params", *args.hyperparams] if args.hyperparams else [])])
         wall = time.perf_counter() - t0
-    run_dir = find_run_dir(args.log_folder, args.algo, args.env)
+    run_dir = find_run_dir(args.log_folder, args.algo, args.env, seed=args.seed)
     if best_model.is_file():  # the best seeded model, where `embodied eval --model best` looks
         shutil.move(best_model, run_dir / "best_model.zip")
     curve = json.loads(curve_path.read_text())

@@ -11,7 +11,7 @@ import yaml
 
 import embodied_envs
 from embodied_algos.evaluation import confidence_interval
-from embodied_algos.sweep.cell import cell_argv
+from embodied_algos.sweep.cell import cell_argv, find_run_dir, run_seed
 from embodied_algos.sweep.config import SweepConfigError, expand, load_sweep, parse_sweep
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -86,6 +86,21 @@ def test_cell_argv_is_the_cli_command_line():
     planner = {**sac, "algo": "planner", "hyperparams": {}}
     train, ev = cell_argv(planner, "LOG", "E.json")
     assert train is None and ev[ev.index("--seed") + 1] == "3007"
+
+
+def test_find_run_dir_tells_concurrent_runs_apart_by_seed(tmp_path):
+    from collections import OrderedDict
+
+    env = "embodied_envs/RJ45InsertionState-v0"
+    for k, seed in ((1, 7), (2, 8)):  # two runs in one log folder, as rl_zoo3 writes them
+        inner = tmp_path / "sac" / f"embodied_envs-RJ45InsertionState-v0_{k}" / "embodied_envs-RJ45InsertionState-v0"
+        inner.mkdir(parents=True)
+        (inner / "args.yml").write_text(yaml.dump(OrderedDict([("algo", "sac"), ("seed", seed)])))
+    assert run_seed(inner.parent) == 8
+    assert find_run_dir(tmp_path, "sac", env).name.endswith("_2")  # the newest
+    assert find_run_dir(tmp_path, "sac", env, seed=7).name.endswith("_1")
+    with pytest.raises(FileNotFoundError, match="with seed 9"):
+        find_run_dir(tmp_path, "sac", env, seed=9)
 
 
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.yml")), ids=lambda p: p.stem)

@@ -22,6 +22,8 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from embodied_algos.sweep.config import DECK_ALGOS, PLANNER
 
 #: rows of a run's progress.csv kept in the cell JSON (evenly thinned beyond this)
@@ -75,18 +77,43 @@ def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | P
     return train, evaluate
 
 
-def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None) -> Path:
+class _ZooArgsLoader(yaml.SafeLoader):
+    """Reads rl_zoo3's ``args.yml``, an ``OrderedDict`` dumped as a python object, without unsafe loading."""
+
+
+_ZooArgsLoader.add_constructor(
+    "tag:yaml.org,2002:python/object/apply:collections.OrderedDict",
+    lambda loader, node: dict(loader.construct_sequence(node, deep=True)[0]),
+)
+
+
+def run_seed(run_dir: str | Path) -> int | None:
+    """The ``--seed`` a zoo run folder was trained with (from its ``args.yml``), ``None`` if unknown."""
+    for args_file in Path(run_dir).glob("*/args.yml"):
+        try:
+            seed = yaml.load(args_file.read_text(), Loader=_ZooArgsLoader).get("seed")
+        except (OSError, yaml.YAMLError, AttributeError):
+            continue
+        return None if seed is None else int(seed)
+    return None
+
+
+def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None, seed: int | None = None) -> Path:
     """The run folder ``train`` wrote: ``<log_folder>/<algo>/<EnvName>_<k>`` (the newest k).
 
     With ``env_id``, only that env's folders count (rl_zoo3 names them after the id with ``-``
-    for ``/``), so runs of several envs under one log folder do not mix.
+    for ``/``), so runs of several envs under one log folder do not mix. With ``seed``, only
+    folders trained with that seed count, so runs that share a log folder and end at the same
+    time do not take each other's folder.
     """
     base = Path(log_folder) / algo
     prefix = None if env_id is None else env_id.replace("/", "-")
     runs = [p for p in base.glob("*_*") if p.is_dir() and p.name.rsplit("_", 1)[-1].isdigit()
-            and (prefix is None or p.name.rsplit("_", 1)[0] == prefix)]
+            and (prefix is None or p.name.rsplit("_", 1)[0] == prefix)
+            and (seed is None or run_seed(p) == seed)]
     if not runs:
-        raise FileNotFoundError(f"train wrote no run folder under {base}" + (f" for {env_id}" if env_id else ""))
+        raise FileNotFoundError(f"train wrote no run folder under {base}" + (f" for {env_id}" if env_id else "")
+                                + (f" with seed {seed}" if seed is not None else ""))
     return max(runs, key=lambda p: int(p.name.rsplit("_", 1)[-1]))
 
 
