@@ -6,7 +6,7 @@ A results page (``docs/results_*.md``) embeds a generated file with::
     ...replaced by the file's content...
     <!-- END results/insertion_robustness/RJ45InsertionState-v0/table.md -->
 
-    python scripts/embed_results.py [docs/results_insertion.md ...]   # default: docs/results_*.md
+    python scripts/embed_results.py [docs/results_insertion.md ...]   # default: every docs/*.md
 
 ``tests/test_docs_results.py`` checks that every block equals its file and that every file equals
 what its JSON regenerates, so a number in the docs is always the number in ``results/``.
@@ -40,7 +40,7 @@ def embed(text: str, root: Path = ROOT) -> str:
 
 
 def main(argv: list[str]) -> int:
-    pages = [Path(p) for p in argv] or sorted((ROOT / "docs").glob("results_*.md"))
+    pages = [Path(p) for p in argv] or sorted((ROOT / "docs").glob("*.md"))
     for page in pages:
         text = page.read_text()
         new = embed(text)

@@ -12,7 +12,9 @@ import pytest
 from embodied_algos.residual_sac.robustness import summary_table
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = sorted((ROOT / "docs").glob("results_*.md"))
+RESULT_PAGES = sorted((ROOT / "docs").glob("results_*.md"))
+#: every page that embeds generated tables: the result pages, and others that quote them
+PAGES = sorted(p for p in (ROOT / "docs").glob("*.md") if p in RESULT_PAGES or "<!-- BEGIN " in p.read_text())
 
 
 def _load_script(rel: str):
@@ -36,8 +38,8 @@ def test_block_parser_and_embedding(tmp_path):
         embed_results.embed("<!-- BEGIN missing.md -->\n<!-- END missing.md -->", tmp_path)
 
 
-def test_the_insertion_results_page_exists():
-    assert ROOT / "docs" / "results_insertion.md" in PAGES
+def test_the_results_pages_exist():
+    assert {"results_insertion.md", "results_deck.md"} <= {p.name for p in RESULT_PAGES}
 
 
 @pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
@@ -92,8 +94,9 @@ def test_seed_table_groups_runs_that_differ_only_by_seed(tmp_path):
         (tmp_path / f"insertion_learning_{algo}_E-v0.json").write_text(json.dumps(run(algo, seed, final)))
     rows = {line.split(" | ")[1]: line for line in results_table.seed_table(tmp_path).splitlines()[2:]}
     assert set(rows) == {"rs", "sac"}
-    # mean 94 %, t(2) 95 % half-width = 4.303 * 4 / sqrt(3) = 9.94
-    assert "| 0, 1, 2 |" in rows["rs"] and "| 94.0 % [84.1, 103.9] |" in rows["rs"]
+    # mean 94 %, t(2) 95 % half-width = 4.303 * 4 / sqrt(3) = 9.94, the upper end clipped to 100 %
+    assert "| 0, 1, 2 |" in rows["rs"] and "| 94.0 % [84.1, 100.0] |" in rows["rs"]
+    assert "| 94.0 [84.1, 103.9] |" in rows["rs"]  # the return is not clipped
     assert "| 50.0 % |" in rows["sac"] and "0/1" in rows["sac"]
 
 

@@ -3,7 +3,7 @@
 Reads every ``benchmarks/results/insertion_learning_*.json`` written by
 ``benchmarks/residual_sac_learning.py`` and draws, per env, success rate / return / mean Q of
 the seeded evaluations against training minutes, with the planner alone and the paper's figures
-as horizontal references.
+as horizontal references. Runs of one method with different seeds share a colour.
 
     python scripts/insertion/plot_learning.py  # -> docs/figures/insertion_learning_<env>.png
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -19,6 +20,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_table import method_of  # noqa: E402
 
 PAPER = {"success": 0.985, "return": 180.0, "mean_q": 75.0}
 PANELS = (("success", "success rate (100 seeded episodes)"), ("return", "episode return"),
@@ -36,11 +40,17 @@ def main() -> None:
         runs[data["env_id"]].append(data)
     for env_id, group in runs.items():
         fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+        methods = sorted({method_of(run["algo"]) for run in group})
         for ax, (key, title) in zip(axes, PANELS):
-            for run in group:
+            labelled = set()
+            for run in sorted(group, key=lambda r: (method_of(r["algo"]), r["seed"])):
+                method = method_of(run["algo"])
+                n_seeds = sum(method_of(r["algo"]) == method for r in group)
                 xs = [p["train_minutes"] for p in run["curve"]]
                 ys = [p[key] for p in run["curve"]]
-                ax.plot(xs, ys, marker="o", label=run["algo"])
+                label = None if method in labelled else (method + (f" ({n_seeds} seeds)" if n_seeds > 1 else ""))
+                labelled.add(method)
+                ax.plot(xs, ys, marker="o", ms=3, lw=1.2, color=f"C{methods.index(method) % 10}", label=label)
             if key == "success":
                 ax.axhline(group[0]["planner_success"], color="grey", ls=":", label="planner alone")
             if key == "return":

@@ -50,23 +50,33 @@ def learning_table(results: str | Path = "benchmarks/results", at_minutes: float
     return "\n".join(lines) + "\n"
 
 
+def method_of(algo_label: str) -> str:
+    """The method a benchmark run belongs to: its label without a ``_seed<k>`` tag."""
+    return _SEED_TAG.sub("", algo_label)
+
+
 def _over_seeds(values: list[float], scale: float = 100.0, unit: str = " %") -> str:
+    """Mean and t-interval over seeds; a success rate's interval is clipped to [0, 100] %."""
     ci = confidence_interval(np.asarray(values, dtype=float) * scale)
     if ci["n"] < 2:
         return f"{ci['mean']:.1f}{unit}"
-    return f"{ci['mean']:.1f}{unit} [{ci['ci95_low']:.1f}, {ci['ci95_high']:.1f}]"
+    lo, hi = ci["ci95_low"], ci["ci95_high"]
+    if unit == " %":
+        lo, hi = max(lo, 0.0), min(hi, 100.0)
+    return f"{ci['mean']:.1f}{unit} [{lo:.1f}, {hi:.1f}]"
 
 
 def seed_table(results: str | Path = "benchmarks/results", at_minutes: float = 20.0) -> str:
     """Markdown table over seeds: runs whose method differs only by a ``_seed<k>`` tag are one row.
 
     Each cell is the mean over seeds with its Student-t 95 % interval (the spread between runs, not
-    between episodes); "reached 98.5 %" counts the seeds whose seeded evaluation got there.
+    between episodes; clipped to [0, 100] for success rates); "reached 98.5 %" counts the seeds
+    whose seeded evaluation got there.
     """
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for path in sorted(Path(results).glob("insertion_learning_*.json")):
         d = json.loads(path.read_text())
-        groups[(d["env_id"].split("/")[-1], _SEED_TAG.sub("", d["algo"]))].append(d)
+        groups[(d["env_id"].split("/")[-1], method_of(d["algo"]))].append(d)
     lines = [f"| env | method | seeds | budget | final success | final return | final mean Q | best success "
              f"| success at {at_minutes:g} min | reached 98.5 % |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
