@@ -11,7 +11,8 @@ import yaml
 
 import embodied_envs
 from embodied_algos.evaluation import confidence_interval
-from embodied_algos.sweep.cell import cell_argv, find_run_dir, run_seed
+from embodied_algos.residual_sac.runs import run_seed
+from embodied_algos.sweep.cell import cell_argv, find_run_dir
 from embodied_algos.sweep.config import SweepConfigError, expand, load_sweep, parse_sweep
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"

@@ -34,6 +34,15 @@ def run_env_kwargs(folder: str | Path) -> dict[str, Any]:
     return out
 
 
+def run_seed(folder: str | Path) -> int | None:
+    """The ``--seed`` a run was trained with (from its ``args.yml``), ``None`` if it has none."""
+    for sub in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
+        seed = _read_yaml(sub / "args.yml").get("seed")
+        if seed is not None:
+            return int(seed)
+    return None
+
+
 def model_path(folder: str | Path, which: str = "best") -> Path:
     """``best_model.zip`` (falls back to the final model when no evaluation ran) or the final one."""
     if which not in MODEL_CHOICES:

@@ -22,8 +22,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from embodied_algos.residual_sac.runs import run_seed
 from embodied_algos.sweep.config import DECK_ALGOS, PLANNER
 
 #: rows of a run's progress.csv kept in the cell JSON (evenly thinned beyond this)
@@ -75,27 +74,6 @@ def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | P
     if ev.get("stochastic"):
         evaluate.append("--stochastic")
     return train, evaluate
-
-
-class _ZooArgsLoader(yaml.SafeLoader):
-    """Reads rl_zoo3's ``args.yml``, an ``OrderedDict`` dumped as a python object, without unsafe loading."""
-
-
-_ZooArgsLoader.add_constructor(
-    "tag:yaml.org,2002:python/object/apply:collections.OrderedDict",
-    lambda loader, node: dict(loader.construct_sequence(node, deep=True)[0]),
-)
-
-
-def run_seed(run_dir: str | Path) -> int | None:
-    """The ``--seed`` a zoo run folder was trained with (from its ``args.yml``), ``None`` if unknown."""
-    for args_file in Path(run_dir).glob("*/args.yml"):
-        try:
-            seed = yaml.load(args_file.read_text(), Loader=_ZooArgsLoader).get("seed")
-        except (OSError, yaml.YAMLError, AttributeError):
-            continue
-        return None if seed is None else int(seed)
-    return None
 
 
 def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None, seed: int | None = None) -> Path:

@@ -31,6 +31,12 @@ def _fmt_point(p: dict | None) -> str:
             f"({p['steps'] // 1000}k steps, {p['train_minutes']:.0f} min)")
 
 
+def _point_at(run: dict, minutes: float) -> dict | None:
+    """The run's last seeded evaluation at or before ``minutes`` of training (half a minute slack)."""
+    pts = [p for p in run["curve"] if p["train_minutes"] <= minutes + 0.5]
+    return pts[-1] if pts else None
+
+
 def learning_table(results: str | Path = "benchmarks/results", at_minutes: float | None = None) -> str:
     """The markdown table of every ``insertion_learning_*.json`` in ``results``."""
     head = "| env | method | planner alone (same seeds) | best: success [95 % Wilson] / return / mean Q | last | reached 98.5 % |"
@@ -44,8 +50,7 @@ def learning_table(results: str | Path = "benchmarks/results", at_minutes: float
         row = (f"| {d['env_id'].split('/')[-1]} | {d['algo']} | {100 * d['planner_success']:.0f} % | "
                f"{_fmt_point(d['best'])} | {_fmt_point(d['final'])} | {reached} |")
         if at_minutes:
-            pts = [p for p in d["curve"] if p["train_minutes"] <= at_minutes + 0.5]
-            row = row + f" {_fmt_point(pts[-1] if pts else None)} |"
+            row = row + f" {_fmt_point(_point_at(d, at_minutes))} |"
         lines.append(row)
     return "\n".join(lines) + "\n"
 
@@ -55,13 +60,14 @@ def method_of(algo_label: str) -> str:
     return _SEED_TAG.sub("", algo_label)
 
 
-def _over_seeds(values: list[float], scale: float = 100.0, unit: str = " %") -> str:
-    """Mean and t-interval over seeds; a success rate's interval is clipped to [0, 100] %."""
-    ci = confidence_interval(np.asarray(values, dtype=float) * scale)
+def _over_seeds(values: list[float], rate: bool = True) -> str:
+    """Mean and t-interval over seeds; a rate is shown in % with its interval clipped to [0, 100] %."""
+    ci = confidence_interval(np.asarray(values, dtype=float) * (100.0 if rate else 1.0))
+    unit = " %" if rate else ""
     if ci["n"] < 2:
         return f"{ci['mean']:.1f}{unit}"
     lo, hi = ci["ci95_low"], ci["ci95_high"]
-    if unit == " %":
+    if rate:
         lo, hi = max(lo, 0.0), min(hi, 100.0)
     return f"{ci['mean']:.1f}{unit} [{lo:.1f}, {hi:.1f}]"
 
@@ -82,18 +88,15 @@ def seed_table(results: str | Path = "benchmarks/results", at_minutes: float = 2
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for (env, method), runs in sorted(groups.items()):
         runs.sort(key=lambda d: d["seed"])
-        at = []
-        for d in runs:
-            pts = [p for p in d["curve"] if p["train_minutes"] <= at_minutes + 0.5]
-            at.append(pts[-1]["success"] if pts else float("nan"))
+        at = [p["success"] if (p := _point_at(d, at_minutes)) else float("nan") for d in runs]
         reached = [d["first_reaching_target"] for d in runs]
         hits = [f"seed {d['seed']}: {r['train_minutes']:.0f} min" for d, r in zip(runs, reached) if r]
         budgets = sorted({f"{d['budget_minutes']:g} min" for d in runs})
         lines.append(
             f"| {env} | {method} | {', '.join(str(d['seed']) for d in runs)} | {', '.join(budgets)} | "
             f"{_over_seeds([d['final']['success'] for d in runs])} | "
-            f"{_over_seeds([d['final']['return'] for d in runs], 1.0, '')} | "
-            f"{_over_seeds([d['final']['mean_q'] for d in runs], 1.0, '')} | "
+            f"{_over_seeds([d['final']['return'] for d in runs], rate=False)} | "
+            f"{_over_seeds([d['final']['mean_q'] for d in runs], rate=False)} | "
             f"{_over_seeds([d['best']['success'] for d in runs])} | {_over_seeds(at)} | "
             f"{len(hits)}/{len(runs)}{' (' + '; '.join(hits) + ')' if hits else ''} |")
     return "\n".join(lines) + "\n"
