@@ -1,0 +1,32 @@
+# BenchMARL's MAPPO, QMIX and IPPO on the deck_main_n2_quick task and budget (N = 2, small deck,
+# no disturbance, 120k training frames a cell, 3 seeds), to sit beside EDPF-BDR's N = 2 row.
+#   embodied sweep --conf-file experiments/deck_baselines_n2_quick.yml --max-concurrent 1
+#   embodied report results/deck_baselines_n2_quick
+# deck_baselines.yml is the full grid (N in {2, 4, 6, 8}, 500k frames a cell).
+name: deck_baselines_n2_quick
+description: >-
+  BenchMARL's MAPPO, QMIX and IPPO (zoo_configs/benchmarl.yml) on the deck, N = 2, small deck, no
+  disturbance, 120k training frames a cell (one frame = one step of one deck), the same task, budget,
+  seeds and evaluation as deck_main_n2_quick. The paper claims higher reward and clearly fewer
+  collisions for EDPF-BDR, without numbers.
+env: embodied_envs/DeckSwarm-v0
+n_timesteps: 120000
+env_kwargs: {layout: small, disturbance: none}
+eval: {n_episodes: 20, seed: 10000}
+seeds: [0, 1, 2]
+grid:
+  N:
+    param: env_kwargs.num_agents
+    values: [2]
+  algo:
+    variants:
+      mappo: {algo: mappo}
+      qmix: {algo: qmix}
+      ippo: {algo: ippo}
+report:
+  metrics:
+    - {name: success_rate, label: success (%), scale: 100}
+    - {name: cumulative_reward_mean, label: mean cumulative reward}
+    - {name: collisions, label: collisions}
+  curves: [success_rate, reward, collisions]
+  pivot: {rows: N, columns: algo}
