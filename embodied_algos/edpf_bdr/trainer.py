@@ -224,7 +224,7 @@ class EDPFTrainer:
         for _ in range(cfg.n_epochs):
             perm = torch.randperm(n, generator=self.gen)
             for start in range(0, n - mb + 1, mb):
-                sample = flat[perm[start : start + mb]].clone()
+                sample = flat[perm[start : start + mb]]  # index gathers: already a copy
                 if cfg.normalize_advantage:
                     for k in ("adv_shared", "adv_ind"):
                         a = sample[k]

@@ -17,7 +17,12 @@ from embodied_algos.edpf_bdr.diversity import (
 from embodied_algos.edpf_bdr.export import DecentralisedPolicy, agent_slice_state_dict
 from embodied_algos.edpf_bdr.fusion import entropy, fuse, invalid_mass, log_prob, masked_probs
 from embodied_algos.edpf_bdr.loss import EDPFLoss, clipped_policy_loss
-from embodied_algos.edpf_bdr.networks import CentralCritic, IndividualPolicies, SharedActor
+from embodied_algos.edpf_bdr.networks import (
+    AgentConv2d,
+    CentralCritic,
+    IndividualPolicies,
+    SharedActor,
+)
 
 VIEW = (4, 9, 7, 7)
 
@@ -108,6 +113,51 @@ def test_batched_individual_networks_equal_per_agent_calls():
         assert torch.allclose(vi[:, 0], value[:, i], atol=1e-5)
     # the agents really have different parameters
     assert not torch.allclose(logits[:, 0], logits[:, 1])
+
+
+@pytest.mark.parametrize("stride,hw", [(1, (4, 4)), (2, (7, 7)), (1, (5, 3))])
+def test_toeplitz_matrix_equals_the_grouped_convolution(stride, hw):
+    torch.manual_seed(0)
+    conv = AgentConv2d(3, 5, 8, 3, stride=stride)
+    x = torch.randn(6, 3, 5, *hw)
+    dense, bias = conv.toeplitz(*hw)
+    y = torch.einsum("mni,nio->mno", x.flatten(start_dim=2), dense) + bias
+    assert torch.allclose(y, conv(x).flatten(start_dim=2), atol=1e-5)
+
+
+def _reference_individual_forward(net: IndividualPolicies, view, proprio):
+    """The textbook recurrence, one frame at a time, with real convolutions and concatenations."""
+    m, n, k_frames = view.shape[:3]
+    hid_c, hid = net.convlstm.hidden_channels, net.lstm.hidden
+    h = c = torch.zeros(m, n, hid_c, *net.project_hw)
+    hl = cl = torch.zeros(m, n, hid)
+    for k in range(k_frames):
+        x = torch.relu(net.project(view[:, :, k]))
+        i, f, o, g = net.convlstm.gates(torch.cat([x, h], dim=2)).chunk(4, dim=2)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        feat = torch.relu(net.encode(h.flatten(start_dim=2)))
+        i, f, o, g = net.lstm.gates(torch.cat([feat, proprio, hl], dim=-1)).chunk(4, dim=-1)
+        cl = torch.sigmoid(f) * cl + torch.sigmoid(i) * torch.tanh(g)
+        hl = torch.sigmoid(o) * torch.tanh(cl)
+    return net.policy_head(hl), net.value_head(hl).squeeze(-1)
+
+
+def test_individual_networks_equal_the_step_by_step_convlstm_lstm():
+    torch.manual_seed(2)
+    net = IndividualPolicies(3, VIEW, 16, 8)
+    with torch.no_grad():  # un-shrink the policy head so the logits are not all ~0
+        net.policy_head.weight.normal_()
+    view, proprio = torch.rand(7, 3, *VIEW), torch.rand(7, 3, 16)
+    logits, value = net(view, proprio)
+    ref_logits, ref_value = _reference_individual_forward(net, view, proprio)
+    assert torch.allclose(logits, ref_logits, atol=1e-5)
+    assert torch.allclose(value, ref_value, atol=1e-5)
+    # and the gradients reach the convolution kernels the same way
+    grads = torch.autograd.grad((logits.sum() + value.sum()), [net.convlstm.gates.weight, net.project.weight])
+    ref = torch.autograd.grad((ref_logits.sum() + ref_value.sum()), [net.convlstm.gates.weight, net.project.weight])
+    for g, r in zip(grads, ref):
+        assert torch.allclose(g, r, atol=1e-4, rtol=1e-4)
 
 
 def test_evaluate_all_on_same_observations():
