@@ -15,6 +15,7 @@ Subcommands (flags follow rl_zoo3's spelling)::
     embodied eval --algo residual_sac|sac|planner --env INSERTION_ID [--folder RUN_DIR] [--n-episodes K]
     embodied pretrain-encoders --env INSERTION_ID [--episodes K] [--epochs E] [--out PATH]
     embodied sweep --conf-file experiments/NAME.yml [--address ADDR] [--max-concurrent K] [--resume]
+                   [--only AXIS=LABEL[,LABEL]]
     embodied report results/NAME
 
 ``rollout`` runs a scripted or random policy, prints the episode metrics and writes a GIF/MP4.
@@ -140,6 +141,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--max-concurrent", type=int, default=None, metavar="K", help="cells at once (default: CPUs)")
     sw.add_argument("--resume", action="store_true", help="skip cells whose JSON says ok")
     sw.add_argument("--results-dir", default="results", help="results/<sweep name>/ goes here")
+    sw.add_argument("--only", action="append", default=[], metavar="AXIS=LABEL[,LABEL]",
+                    help="run only the cells with these labels (repeatable, 'seed' filters seeds), "
+                         "e.g. --only task=RJ45 --only seed=0,1")  # fmt: skip
     sw.add_argument("--no-progress", action="store_true")
     sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser("report", help="markdown tables and PNG plots of a sweep's results")
@@ -318,7 +322,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from embodied_algos.sweep.runner import run_sweep
 
     summary = run_sweep(args.conf_file, results_dir=args.results_dir, address=args.address,
-                        max_concurrent=args.max_concurrent, resume=args.resume, progress=not args.no_progress)
+                        max_concurrent=args.max_concurrent, resume=args.resume, progress=not args.no_progress,
+                        only=args.only)  # fmt: skip
     return 1 if summary["failed"] else 0
 
 

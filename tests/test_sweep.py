@@ -13,7 +13,13 @@ import embodied_envs
 from embodied_algos.evaluation import confidence_interval
 from embodied_algos.residual_sac.runs import run_seed
 from embodied_algos.sweep.cell import cell_argv, find_run_dir
-from embodied_algos.sweep.config import SweepConfigError, expand, load_sweep, parse_sweep
+from embodied_algos.sweep.config import (
+    SweepConfigError,
+    expand,
+    load_sweep,
+    parse_sweep,
+    select_cells,
+)
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -72,6 +78,24 @@ def test_unknown_keys_are_clear_errors():
         _parse(TINY.replace("hyperparams.D_target: -1.0", "hyperparams.D_target: 1.0"))
     with pytest.raises(SweepConfigError, match="D_target='2' is not a label"):
         _parse(TINY.replace('{D_target: "1", success', '{D_target: "2", success'))
+
+
+def test_only_selects_cells_by_label_and_seed_and_names_bad_filters():
+    cfg = _parse(TINY)
+    cells = expand(cfg)
+    picked = select_cells(cfg, cells, ["D_target=0.5,1", "seed=1"])
+    assert [(c.labels["D_target"], c.seed) for c in picked] == [("0.5", 1), ("1", 1)]
+    assert select_cells(cfg, cells, ["D_target=bad"]) == cells[4:]
+    with pytest.raises(SweepConfigError, match=r"unknown axis 'D'; allowed: \['D_target', 'seed'\]"):
+        select_cells(cfg, cells, ["D=1"])
+    with pytest.raises(SweepConfigError, match=r"unknown D_target \['2'\]; allowed: \['0.5', '1', 'bad'\]"):
+        select_cells(cfg, cells, ["D_target=2"])
+    with pytest.raises(SweepConfigError, match="unknown seed"):
+        select_cells(cfg, cells, ["seed=7"])
+    with pytest.raises(SweepConfigError, match="expected AXIS=LABEL"):
+        select_cells(cfg, cells, ["D_target"])
+    with pytest.raises(SweepConfigError, match="twice"):
+        select_cells(cfg, cells, ["seed=0", "seed=1"])
 
 
 def test_cell_argv_is_the_cli_command_line():
@@ -199,3 +223,10 @@ def test_resume_skips_finished_cells_and_reruns_a_deleted_one(swept):
     assert after[ok_ids[0]]["timings"] != before[ok_ids[0]]["timings"]  # it ran again
     for k in ok_ids[1:]:
         assert after[k] == before[k]  # untouched
+    # --only runs just the matching cells: here the two failing ones, without --resume
+    part = run_sweep(conf, results_dir=sweep_dir.parent, only=["D_target=bad"], progress=False)
+    assert (part["selected"], part["ok"], part["failed"], part["skipped"]) == (2, 0, 2, 0)
+    assert {k: r for k, r in _cells(sweep_dir).items() if r["status"] == "ok"} == {
+        k: r for k, r in after.items() if r["status"] == "ok"
+    }
+    assert json.loads((sweep_dir / "sweep.json").read_text())["run"]["only"] == ["D_target=bad"]

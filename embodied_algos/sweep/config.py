@@ -380,3 +380,32 @@ def expand(cfg: SweepConfig) -> list[Cell]:
             config = {**copy.deepcopy(resolved), "seed": seed}
             cells.append(Cell(cell_id=_digest(config), group_id=group_id, labels=dict(labels), config=config))
     return cells
+
+
+def select_cells(cfg: SweepConfig, cells: list[Cell], only: list[str]) -> list[Cell]:
+    """The cells matching every ``AXIS=LABEL[,LABEL...]`` filter (``seed`` filters seeds).
+
+    Lets a grid too large for one sitting run in parts: ``--only task=RJ45 --only seed=0,1`` now,
+    the rest later with ``--resume``. A filter naming an unknown axis or label is an error.
+    """
+    wanted: dict[str, set[str]] = {}
+    for item in only:
+        axis, sep, labels = str(item).partition("=")
+        axis = axis.strip()
+        if not sep or not labels.strip():
+            raise SweepConfigError(f"--only {item!r}: expected AXIS=LABEL[,LABEL...]")
+        allowed = [str(s) for s in cfg.seeds] if axis == "seed" else list(cfg.axes.get(axis, {}))
+        if axis != "seed" and axis not in cfg.axes:
+            raise SweepConfigError(f"--only {item!r}: unknown axis {axis!r}; allowed: {sorted([*cfg.axes, 'seed'])}")
+        if axis in wanted:
+            raise SweepConfigError(f"--only names axis {axis!r} twice; list its labels with commas instead")
+        chosen = {s.strip() for s in labels.split(",")}
+        unknown = sorted(chosen - set(allowed))
+        if unknown:
+            raise SweepConfigError(f"--only {item!r}: unknown {axis} {unknown}; allowed: {allowed}")
+        wanted[axis] = chosen
+    return [
+        c for c in cells
+        if all((str(c.seed) if a == "seed" else c.labels[a]) in labels for a, labels in wanted.items())
+    ]  # fmt: skip
+

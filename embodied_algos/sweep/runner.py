@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from embodied_algos.sweep.cell import _versions, run_cell
-from embodied_algos.sweep.config import Cell, SweepConfig, expand, load_sweep
+from embodied_algos.sweep.config import Cell, SweepConfig, expand, load_sweep, select_cells
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -85,6 +85,7 @@ def run_sweep(
     max_concurrent: int | None = None,
     resume: bool = False,
     progress: bool = True,
+    only: list[str] | None = None,
 ) -> dict[str, Any]:
     """Run every cell of ``conf_file`` on Ray and write ``results/<sweep>/``.
 
@@ -97,6 +98,8 @@ def run_sweep(
         max_concurrent: cells in flight at once (default: the cluster's CPUs / ``cpus_per_cell``).
         resume: skip cells whose JSON says ``ok``.
         progress: a tqdm bar over cells with done / failed / running counts.
+        only: ``AXIS=LABEL[,LABEL...]`` filters (:func:`~embodied_algos.sweep.config.select_cells`):
+            run only the matching cells; ``sweep.json`` still lists the whole grid.
 
     Returns:
         ``{"sweep_dir", "total", "ok", "failed", "skipped", "failed_ids"}``.
@@ -112,9 +115,10 @@ def run_sweep(
     if max_concurrent is not None and max_concurrent < 1:
         raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
 
+    selected = select_cells(cfg, cells, only) if only else cells
     todo: list[Cell] = []
     skipped = 0
-    for cell in cells:
+    for cell in selected:
         old = load_cell_result(cells_dir, cell.cell_id) if resume else None
         if old is not None and old.get("status") == "ok":
             skipped += 1
@@ -133,7 +137,7 @@ def run_sweep(
         k = max_concurrent or max(1, int(cluster_cpus // cfg.cpus_per_cell))
         _write_json(sweep_dir / "sweep.json", sweep_manifest(cfg, cells, {
             "run": {"address": address or "local", "max_concurrent": k, "cluster_cpus": cluster_cpus,
-                    "resume": resume, "driver_host": platform.node(),
+                    "resume": resume, "only": list(only or []), "driver_host": platform.node(),
                     "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}))  # fmt: skip
         remote = ray.remote(max_calls=1 if cfg.fresh_worker else 0)(run_cell).options(
             num_cpus=cfg.cpus_per_cell, name=f"sweep:{cfg.name}")  # fmt: skip
@@ -174,8 +178,9 @@ def run_sweep(
     finally:
         if started_ray:
             ray.shutdown()
-    summary = {"sweep_dir": str(sweep_dir), "total": len(cells), "ok": counts["ok"], "failed": counts["failed"],
-               "skipped": skipped, "failed_ids": failed_ids}  # fmt: skip
+    summary = {"sweep_dir": str(sweep_dir), "total": len(cells), "selected": len(selected), "ok": counts["ok"],
+               "failed": counts["failed"], "skipped": skipped, "failed_ids": failed_ids}  # fmt: skip
+    of = f"{len(selected)} selected of {len(cells)}" if only else f"of {len(cells)}"
     print(f"sweep {cfg.name}: {counts['ok']} ok, {counts['failed']} failed, {skipped} skipped "
-          f"(of {len(cells)}) -> {sweep_dir}")  # fmt: skip
+          f"({of}) -> {sweep_dir}")  # fmt: skip
     return summary
