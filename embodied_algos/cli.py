@@ -263,7 +263,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         env_kwargs = make_eval_env_kwargs(folder)
     out = Path(args.json) if args.json else folder / "eval.json"
     result = evaluate_deck(policy, env_kwargs, n_episodes=args.n_episodes, seed=args.seed,
-                           algo=args.algo, out=out)  # fmt: skip
+                           algo=args.algo, out=out, stochastic=args.stochastic)  # fmt: skip
     for name in ("success_rate", "cumulative_reward_mean", "collisions"):
         m = result["metrics"][name]
         print(f"{name:>24}: {m['mean']:.3f}  (95% CI {m['ci95_low']:.3f} .. {m['ci95_high']:.3f}, n={m['n']})")

@@ -61,6 +61,7 @@ def evaluate_deck(
     algo: str = "",
     out: str | Path | None = None,
     env: DeckSwarmTorchEnv | None = None,
+    stochastic: bool | None = None,
 ) -> dict[str, Any]:
     """Run ``n_episodes`` full episodes of ``policy`` and summarise them.
 
@@ -70,6 +71,8 @@ def evaluate_deck(
         seed: evaluation seed (distinct from training seeds by default).
         num_envs: decks run side by side (default ``min(n_episodes, 32)``).
         env: reuse an existing env instead of building one from ``env_kwargs``.
+        stochastic: recorded in the result: whether ``policy`` samples its actions (True) or takes
+            the most likely one (False); None if unknown.
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
@@ -95,6 +98,7 @@ def evaluate_deck(
         "env_kwargs": env_kwargs,
         "n_episodes": n_episodes,
         "seed": seed,
+        "stochastic": stochastic,
         "metrics": {name: confidence_interval(np.array([e[name] for e in episodes])) for name in EVAL_METRICS},
         "episodes": episodes,
     }

@@ -230,3 +230,36 @@ def test_resume_skips_finished_cells_and_reruns_a_deleted_one(swept):
         k: r for k, r in after.items() if r["status"] == "ok"
     }
     assert json.loads((sweep_dir / "sweep.json").read_text())["run"]["only"] == ["D_target=bad"]
+
+
+def test_reevaluation_with_sampled_actions_is_a_sweep_of_its_own(swept, tmp_path):
+    import importlib.util
+
+    from embodied_algos.sweep.report import summarize, tables_markdown
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "deck" / "reevaluate.py"
+    spec = importlib.util.spec_from_file_location("reevaluate", path)
+    reevaluate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(reevaluate)
+    _, sweep_dir, _ = swept
+    out = tmp_path / "tiny_sampled"
+    assert reevaluate.main(["--sweep", str(sweep_dir), "--out", str(out)]) == 0
+    original = _cells(sweep_dir)
+    cells = _cells(out)
+    assert set(cells) == {k for k, r in original.items() if r["status"] == "ok"}
+    for k, r in cells.items():
+        assert r["eval"]["stochastic"] is True and r["eval_argv"][-1] == "--stochastic"
+        assert r["eval"]["seed"] == original[k]["eval"]["seed"] and r["reevaluated_from"].endswith(f"{k}.json")
+    assert json.loads((out / "sweep.json").read_text())["name"] == "tiny_sampled"
+    assert (out / "tables.md").read_text() == tables_markdown(summarize(out))
+
+
+def test_local_run_dir_finds_a_moved_sweeps_run(tmp_path):
+    from embodied_algos.sweep.cell import local_run_dir
+
+    moved = tmp_path / "copy" / "runs" / "abc" / "edpf_bdr" / "DeckSwarm-v0_1"
+    moved.mkdir(parents=True)
+    assert local_run_dir(tmp_path / "copy", "/elsewhere/results/s/runs/abc/edpf_bdr/DeckSwarm-v0_1") == moved
+    assert local_run_dir(tmp_path / "other", str(moved)) == moved  # still where it ran
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        local_run_dir(tmp_path, "/nowhere/run")

@@ -95,6 +95,21 @@ def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None, s
     return max(runs, key=lambda p: int(p.name.rsplit("_", 1)[-1]))
 
 
+def local_run_dir(sweep: str | Path, run_dir: str) -> Path:
+    """A cell's run folder under this copy of the sweep folder ``sweep``.
+
+    A cell JSON records the absolute ``run_dir`` of the machine it ran on; once the sweep folder is
+    moved or copied, the same ``runs/<cell_id>/...`` path is found under ``sweep`` instead.
+    """
+    path = Path(run_dir)
+    if path.is_dir():
+        return path
+    parts = path.parts
+    if "runs" in parts:
+        return Path(sweep) / Path(*parts[parts.index("runs") :])
+    raise FileNotFoundError(f"run folder {run_dir} does not exist")
+
+
 def read_curve(run_dir: str | Path, max_points: int = MAX_CURVE_POINTS) -> dict[str, list[float]]:
     """The run's ``progress.csv`` as columns of floats (at most ``max_points`` rows, ends kept)."""
     path = Path(run_dir) / "progress.csv"
