@@ -399,11 +399,17 @@ def test_shipped_weights_load(obs_spaces, task, env_id):
         shipped_weights("usb")
 
 
-def test_frozen_feature_cache_is_exact_and_invalidated(obs_spaces, weights):
+def test_frozen_feature_cache_is_exact_and_invalidated(obs_spaces, weights, rollouts):
     space = obs_spaces["state"]
     frozen = MultimodalExtractor(space, encoder_weights=weights[0], freeze_encoders=True)
     fresh = MultimodalExtractor(space, encoder_weights=weights[0], freeze_encoders=False)
-    obs = {k: torch.as_tensor(np.stack([space[k].sample() for _ in range(5)])) for k in ("ft", "proprio", "pose", "plan_action")}
+    space.seed(0)
+    obs = {k: torch.as_tensor(np.stack([space[k].sample() for _ in range(5)])) for k in ("proprio", "pose", "plan_action")}
+    # real force windows with the largest forces: a uniform sample of the +-1000 N box is so far
+    # outside the encoder's normalisation that every input clips, and halving it (below) changed
+    # nothing in about 1 draw in 60
+    ft = rollouts[0]
+    obs["ft"] = torch.as_tensor(ft[np.argsort(-np.abs(ft).sum(axis=(1, 2)))[:5]].copy())
     obs["contact_phase"] = torch.nn.functional.one_hot(torch.tensor([0, 1, 1, 0, 1]), 2).float()
     first = frozen(obs)
     assert torch.equal(first, frozen(obs))  # served from the cache
