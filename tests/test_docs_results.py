@@ -108,3 +108,19 @@ def test_sweep_tables_equal_their_cells(manifest):
     from embodied_algos.sweep.report import summarize, tables_markdown
 
     assert (manifest.parent / "tables.md").read_text() == tables_markdown(summarize(manifest.parent))
+
+
+def test_deck_reference_table_equals_the_rollout_json():
+    reference = _load_script("scripts/deck/reference_table.py")
+    folder = ROOT / "results" / "deck_reference"
+    assert (folder / "table.md").read_text() == reference.reference_table(folder)
+    assert (folder / "table.md").read_text().count("\n") >= 3
+
+
+def test_deck_behaviour_tables_equal_their_json():
+    from embodied_algos.edpf_bdr.behaviour import behaviour_table
+
+    found = sorted((ROOT / "results").glob("deck_behaviour*/behaviour.json"))
+    assert found
+    for path in found:
+        assert (path.parent / "table.md").read_text() == behaviour_table(json.loads(path.read_text()))
