@@ -132,6 +132,7 @@ def test_evaluate_deck_gives_the_common_json(trained, tmp_path):
         "env_kwargs",
         "n_episodes",
         "seed",
+        "stochastic",
         "metrics",
         "episodes",
     }
