@@ -9,7 +9,7 @@ profile and distances), ``table.md`` (mean ± 95 % CI over the runs of a variant
 Usage::
 
     python scripts/deck/behaviour.py --sweep results/deck_main_n2_quick \
-        --variants unconstrained,0,2 --out results/deck_behaviour_n2
+        --variants unconstrained,0,2 [--only N=2] --out results/deck_behaviour_n2
 """
 
 from __future__ import annotations
@@ -24,10 +24,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import yaml  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from embodied_algos.edpf_bdr.behaviour import behaviour_summary, behaviour_table, record_behaviour  # noqa: E402
 from embodied_algos.sweep.cell import local_run_dir  # noqa: E402
+from embodied_algos.sweep.config import SweepConfigError, expand, parse_sweep, select_cells  # noqa: E402
 from embodied_algos.sweep.report import load_results  # noqa: E402
 
 
@@ -36,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sweep", required=True, help="results/<sweep> of a deck sweep")
     ap.add_argument("--axis", default="D_target", help="the grid axis whose labels --variants names")
     ap.add_argument("--variants", required=True, help="comma-separated labels of --axis, e.g. unconstrained,0,2")
+    ap.add_argument("--only", action="append", default=[], metavar="AXIS=LABEL[,LABEL]",
+                    help="keep only these cells, as embodied sweep --only (e.g. --only N=2)")
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=10_000, help="evaluation seed (the sweep's eval seed by default)")
     ap.add_argument("--out", required=True)
@@ -50,8 +54,14 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [v for v in variants if v not in labels]
     if unknown:
         sys.exit(f"--variants {unknown} are not {args.axis} labels of {args.sweep}; allowed: {labels}")
-    chosen = [r for r in records if r and r.get("status") == "ok" and r["labels"][args.axis] in variants]
-    data = {"sweep": args.sweep, "axis": args.axis, "episodes": args.episodes, "seed": args.seed,
+    cfg = parse_sweep(yaml.safe_load(manifest["config_text"]), manifest["config_text"])
+    try:
+        keep = {c.cell_id for c in select_cells(cfg, expand(cfg), args.only)} if args.only else None
+    except SweepConfigError as exc:
+        sys.exit(str(exc))
+    chosen = [r for r in records if r and r.get("status") == "ok" and r["labels"][args.axis] in variants
+              and (keep is None or r["cell_id"] in keep)]  # fmt: skip
+    data = {"sweep": args.sweep, "axis": args.axis, "only": args.only, "episodes": args.episodes, "seed": args.seed,
             "command": "python scripts/deck/behaviour.py " + " ".join(argv or sys.argv[1:]),
             "variants": {v: [] for v in variants}}  # fmt: skip
     occupancy = {}
