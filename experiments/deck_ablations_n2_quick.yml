@@ -1,5 +1,5 @@
-# The no-congestion-reward ablation at the budget of deck_main_n2_quick (N = 2, 120k frames a
-# cell, 3 seeds, ~3.5 min a cell on one core). Its two other arms are cells of deck_main_n2_quick
+# The no-congestion-reward ablation at the budget of deck_main_quick (N = 2, 120k frames a
+# cell, 3 seeds, ~3.5 min a cell on one core). Its two other arms are N = 2 cells of deck_main_quick
 # already (same seeds, budget and evaluation): the full method is its D_target = 2 column, the
 # fixed-lambda = 1 ablation its "unconstrained" column.
 #   embodied sweep --conf-file experiments/deck_ablations_n2_quick.yml --max-concurrent 1
@@ -9,7 +9,7 @@ name: deck_ablations_n2_quick
 description: >-
   EDPF-BDR (D_target = 2) without the congestion reward term (env congestion: false), N = 2, small
   deck, no disturbance, 120k training frames a cell, the task, budget, seeds and evaluation of
-  deck_main_n2_quick. The paper reports this ablation only in words (more traffic jams).
+  deck_main_quick (N = 2). The paper reports this ablation only in words (more traffic jams).
 algo: edpf_bdr
 env: embodied_envs/DeckSwarm-v0
 n_timesteps: 120000

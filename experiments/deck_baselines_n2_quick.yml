@@ -1,4 +1,4 @@
-# BenchMARL's MAPPO, QMIX and IPPO on the deck_main_n2_quick task and budget (N = 2, small deck,
+# BenchMARL's MAPPO, QMIX and IPPO on the task and budget of deck_main_quick (N = 2, small deck,
 # no disturbance, 120k training frames a cell, 3 seeds), to sit beside EDPF-BDR's N = 2 row.
 #   embodied sweep --conf-file experiments/deck_baselines_n2_quick.yml --max-concurrent 1
 #   embodied report results/deck_baselines_n2_quick
@@ -7,7 +7,7 @@ name: deck_baselines_n2_quick
 description: >-
   BenchMARL's MAPPO, QMIX and IPPO (zoo_configs/benchmarl.yml) on the deck, N = 2, small deck, no
   disturbance, 120k training frames a cell (one frame = one step of one deck), the same task, budget,
-  seeds and evaluation as deck_main_n2_quick. The paper claims higher reward and clearly fewer
+  seeds and evaluation as the N = 2 cells of deck_main_quick. The paper claims higher reward and clearly fewer
   collisions for EDPF-BDR, without numbers.
 env: embodied_envs/DeckSwarm-v0
 n_timesteps: 120000

@@ -8,7 +8,7 @@ profile and distances), ``table.md`` (mean ± 95 % CI over the runs of a variant
 
 Usage::
 
-    python scripts/deck/behaviour.py --sweep results/deck_main_n2_quick \
+    python scripts/deck/behaviour.py --sweep results/deck_main_quick \
         --variants unconstrained,0,2 [--only N=2] --out results/deck_behaviour_n2
 """
 

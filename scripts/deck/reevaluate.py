@@ -10,8 +10,8 @@ replaced and ``reevaluated_from`` added) and, through ``embodied report``, ``rep
 
 Usage::
 
-    python scripts/deck/reevaluate.py --sweep results/deck_main_n2_quick \
-        --out results/deck_main_n2_quick_sampled
+    python scripts/deck/reevaluate.py --sweep results/deck_main_quick \
+        --out results/deck_main_quick_sampled
 """
 
 from __future__ import annotations
