@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from embodied_algos.cli import main, parse_kv_pairs
 
@@ -57,3 +58,9 @@ def test_edpf_unknown_yaml_key_is_a_clear_error(tmp_path, capsys):
     bad.write_text("default:\n  D_targt: 1.0\n")
     assert main(["train", "--algo", "edpf_bdr", "--conf-file", str(bad), "-n", "10"]) == 2
     assert "unknown key 'D_targt' (did you mean 'D_target'?)" in capsys.readouterr().err
+
+
+def test_sweep_only_with_an_unknown_label_is_a_clear_error(capsys):
+    conf = str(Path(__file__).resolve().parents[1] / "experiments" / "deck_main_quick.yml")
+    assert main(["sweep", "--conf-file", conf, "--only", "N=5"]) == 2  # before Ray or any cell starts
+    assert "--only 'N=5': unknown N ['5']; allowed: ['2', '4', '6', '8']" in capsys.readouterr().err
