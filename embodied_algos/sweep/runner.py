@@ -109,13 +109,13 @@ def run_sweep(
 
     cfg = load_sweep(conf_file)
     cells = expand(cfg)
+    selected = select_cells(cfg, cells, only) if only else cells
     sweep_dir = Path(results_dir).resolve() / cfg.name
     cells_dir, runs_dir = sweep_dir / "cells", sweep_dir / "runs"
     cells_dir.mkdir(parents=True, exist_ok=True)
     if max_concurrent is not None and max_concurrent < 1:
         raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
 
-    selected = select_cells(cfg, cells, only) if only else cells
     todo: list[Cell] = []
     skipped = 0
     for cell in selected:
