@@ -152,7 +152,8 @@ def group_table(summary: dict[str, Any]) -> list[str]:
     axes = list(summary["axes"])
     has_paper = {m["name"] for g in summary["groups"] for m in summary["metrics"] if m["name"] in g["paper"]}
     head = [*axes] if axes else ["group"]
-    head += ["algo", "n"]
+    algo_column = "algo" not in axes  # an axis named algo already says it
+    head += ["algo", "n"] if algo_column else ["n"]
     for m in summary["metrics"]:
         head.append(m["label"])
         if m["name"] in has_paper:
@@ -160,7 +161,7 @@ def group_table(summary: dict[str, Any]) -> list[str]:
     rows = ["| " + " | ".join(_esc(h) for h in head) + " |", "|" + " --- |" * len(head)]
     for g in summary["groups"]:
         cells = [g["labels"][a] for a in axes] if axes else ["all"]
-        cells += [g["config"]["algo"], str(g["n_ok"])]
+        cells += [g["config"]["algo"], str(g["n_ok"])] if algo_column else [str(g["n_ok"])]
         for m in summary["metrics"]:
             cells.append(format_stat(g["stats"][m["name"]]))
             if m["name"] in has_paper:
