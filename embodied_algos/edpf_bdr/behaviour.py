@@ -51,8 +51,11 @@ class BehaviourRecord:
     logits_pool: dict[str, torch.Tensor] = field(repr=False, default_factory=dict)
 
 
-def _cell_index(cells: np.ndarray) -> dict[tuple[int, int], int]:
-    return {(int(r), int(c)): k for k, (r, c) in enumerate(cells)}
+def _cell_ids(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """An ``H x W`` grid holding each listed cell's index (``-1`` elsewhere)."""
+    grid = np.full(shape, -1, np.int64)
+    grid[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
+    return grid
 
 
 @torch.no_grad()
@@ -69,10 +72,11 @@ def record_behaviour(run_dir: str | Path, n_episodes: int = 20, seed: int = 10_0
     env = DeckSwarmTorchEnv(num_envs=min(n_episodes, 32), seed=seed, **env_kwargs)
     core = env.core
     n, (h, w) = core.num_agents, core.layout.shape
-    supply, targets = _cell_index(core.supply_cells), _cell_index(core.target_cells)
+    supply_id, target_id = _cell_ids(core.supply_cells, (h, w)), _cell_ids(core.target_cells, (h, w))
     rec = BehaviourRecord(
         actions=np.zeros((n, NUM_ACTIONS), np.int64), occupancy=np.zeros((n, h, w), np.int64),
-        loads_at=np.zeros((n, len(supply)), np.int64), unloads_at=np.zeros((n, len(targets)), np.int64),
+        loads_at=np.zeros((n, len(core.supply_cells)), np.int64),
+        unloads_at=np.zeros((n, len(core.target_cells)), np.int64),
         collisions=np.zeros(n, np.int64), errors=np.zeros(n, np.int64), carrying_steps=np.zeros(n, np.int64),
         steps=0, episodes=0, success_rate=0.0,
     )  # fmt: skip
@@ -89,17 +93,17 @@ def record_behaviour(run_dir: str | Path, n_episodes: int = 20, seed: int = 10_0
             pos, load_before = core.pos.copy(), core.load.copy()
             td.set((GROUP, "action"), action)
             td = env.step(td)["next"]
-            act = action.numpy()
-            for k in range(take):
-                for i in range(n):
-                    a, cell = int(act[k, i]), (int(pos[k, i, 0]), int(pos[k, i, 1]))
-                    rec.actions[i, a] += 1
-                    rec.occupancy[i, cell[0], cell[1]] += 1
-                    rec.carrying_steps[i] += load_before[k, i] > 0
-                    if a == LOAD and core.load[k, i] > load_before[k, i]:
-                        rec.loads_at[i, supply[cell]] += 1
-                    elif a == UNLOAD and core.load[k, i] < load_before[k, i]:
-                        rec.unloads_at[i, targets[cell]] += 1
+            # every counted deck and robot at once: (take, N) arrays, robot index broadcast
+            act, before, after = action.numpy()[:take], load_before[:take], core.load[:take]
+            row, col = pos[:take, :, 0], pos[:take, :, 1]
+            robot = np.broadcast_to(np.arange(n), act.shape)
+            np.add.at(rec.actions, (robot, act), 1)
+            np.add.at(rec.occupancy, (robot, row, col), 1)
+            rec.carrying_steps += (before > 0).sum(axis=0)
+            loaded = (act == LOAD) & (after > before)
+            np.add.at(rec.loads_at, (robot[loaded], supply_id[row[loaded], col[loaded]]), 1)
+            unloaded = (act == UNLOAD) & (after < before)
+            np.add.at(rec.unloads_at, (robot[unloaded], target_id[row[unloaded], col[unloaded]]), 1)
             ev = core.events[:take]
             rec.collisions += (ev[..., EV_COLL_AGENT] + ev[..., EV_COLL_OBST]).sum(axis=0)
             rec.errors += ev[..., EV_ERROR].sum(axis=0)
@@ -208,8 +212,12 @@ DISTANCE_COLUMNS = (
 
 
 def behaviour_table(data: dict[str, Any]) -> str:
-    """Markdown: one row per variant, mean ± 95 % t half-width over its runs, of :data:`DISTANCE_COLUMNS`."""
+    """Markdown: one row per variant, mean ± 95 % t half-width over its runs, of :data:`DISTANCE_COLUMNS`.
+
+    Cells are formatted as the sweep reports' (:func:`~embodied_algos.sweep.report.format_stat`), to 3 decimals.
+    """
     from embodied_algos.evaluation import confidence_interval
+    from embodied_algos.sweep.report import format_stat
 
     head = ["variant", "runs", *(label for _, label, _ in DISTANCE_COLUMNS)]
     lines = ["| " + " | ".join(head) + " |", "| " + " | ".join("---" for _ in head) + " |"]
@@ -217,6 +225,6 @@ def behaviour_table(data: dict[str, Any]) -> str:
         cells = [variant, str(len(runs))]
         for key, _, scale in DISTANCE_COLUMNS:
             ci = confidence_interval(np.array([r[key] * scale for r in runs], dtype=np.float64))
-            cells.append(f"{ci['mean']:.3f} ± {(ci['ci95_high'] - ci['ci95_low']) / 2:.3f}" if ci["n"] else "–")
+            cells.append(format_stat(ci, digits=3))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

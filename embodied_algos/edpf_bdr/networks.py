@@ -61,8 +61,7 @@ class AgentConv2d(nn.Module):
 
     def output_hw(self, h: int, w: int) -> tuple[int, int]:
         """The output map size for an ``h x w`` input."""
-        k = self.weight.shape[-1]
-        return ((h + 2 * self.padding - k) // self.stride + 1, (w + 2 * self.padding - k) // self.stride + 1)
+        return _conv_output_hw(h, w, self.weight.shape[-1], self.stride, self.padding)
 
     def toeplitz(self, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
         """The convolution on ``h x w`` maps as a matrix: ``(N, C*h*w, O*h'*w')`` and bias ``(N, O*h'*w')``.
@@ -83,11 +82,15 @@ class AgentConv2d(nn.Module):
 _TAPS_CACHE: dict[tuple, torch.Tensor] = {}
 
 
+def _conv_output_hw(h: int, w: int, k: int, stride: int, padding: int) -> tuple[int, int]:
+    return (h + 2 * padding - k) // stride + 1, (w + 2 * padding - k) // stride + 1
+
+
 def _conv_taps(h: int, w: int, k: int, stride: int, padding: int, device: torch.device) -> torch.Tensor:
     """0/1 tensor ``(k*k, h*w, h'*w')``: tap t of output pixel q reads input pixel p."""
     key = (h, w, k, stride, padding, str(device))
     if key not in _TAPS_CACHE:
-        ho, wo = (h + 2 * padding - k) // stride + 1, (w + 2 * padding - k) // stride + 1
+        ho, wo = _conv_output_hw(h, w, k, stride, padding)
         taps = torch.zeros(k * k, h * w, ho * wo)
         for ky in range(k):
             for kx in range(k):

@@ -394,9 +394,9 @@ def select_cells(cfg: SweepConfig, cells: list[Cell], only: list[str]) -> list[C
         axis = axis.strip()
         if not sep or not labels.strip():
             raise SweepConfigError(f"--only {item!r}: expected AXIS=LABEL[,LABEL...]")
-        allowed = [str(s) for s in cfg.seeds] if axis == "seed" else list(cfg.axes.get(axis, {}))
         if axis != "seed" and axis not in cfg.axes:
             raise SweepConfigError(f"--only {item!r}: unknown axis {axis!r}; allowed: {sorted([*cfg.axes, 'seed'])}")
+        allowed = [str(s) for s in cfg.seeds] if axis == "seed" else list(cfg.axes[axis])
         if axis in wanted:
             raise SweepConfigError(f"--only names axis {axis!r} twice; list its labels with commas instead")
         chosen = {s.strip() for s in labels.split(",")}

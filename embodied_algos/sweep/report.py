@@ -116,13 +116,13 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
             "n_cells": len(records)}  # fmt: skip
 
 
-def format_stat(stat: dict[str, float]) -> str:
-    """``mean ± half-width`` (2 decimals); ``–`` when no seed finished; ``(n=1)`` without a CI."""
+def format_stat(stat: dict[str, float], digits: int = 2) -> str:
+    """``mean ± half-width`` (``digits`` decimals); ``–`` when no seed finished; ``(n=1)`` without a CI."""
     if not stat.get("n"):
         return "–"
     if stat["n"] == 1:
-        return f"{stat['mean']:.2f} (n=1)"
-    return f"{stat['mean']:.2f} ± {(stat['ci95_high'] - stat['ci95_low']) / 2:.2f}"
+        return f"{stat['mean']:.{digits}f} (n=1)"
+    return f"{stat['mean']:.{digits}f} ± {(stat['ci95_high'] - stat['ci95_low']) / 2:.{digits}f}"
 
 
 def _fmt_paper(v: Any) -> str:
