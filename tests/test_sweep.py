@@ -252,10 +252,13 @@ def test_reevaluation_with_sampled_actions_is_a_sweep_of_its_own(swept, tmp_path
         assert r["eval"]["seed"] == original[k]["eval"]["seed"] and r["reevaluated_from"].endswith(f"{k}.json")
     assert json.loads((out / "sweep.json").read_text())["name"] == "tiny_sampled"
     assert (out / "tables.md").read_text() == tables_markdown(summarize(out))
-    # --resume re-evaluates only the cells OUT lacks
-    gone = sorted(cells)[0]
+    # --resume re-evaluates only the cells OUT lacks, or holds from an earlier run of the cell
+    gone, retrained = sorted(cells)[:2]
     (out / "cells" / f"{gone}.json").unlink()
-    stamps = {k: (out / "cells" / f"{k}.json").stat().st_mtime_ns for k in cells if k != gone}
+    stale = {**cells[retrained], "timings": {**cells[retrained]["timings"], "finished": "earlier"}}
+    (out / "cells" / f"{retrained}.json").write_text(json.dumps(stale))
+    stamps = {k: (out / "cells" / f"{k}.json").stat().st_mtime_ns for k in cells if k not in (gone, retrained)}
+    assert len(stamps) == 2  # the other ok cells, which --resume must leave alone
     assert reevaluate.main(["--sweep", str(sweep_dir), "--out", str(out), "--resume"]) == 0
     assert _cells(out) == cells
     assert {k: (out / "cells" / f"{k}.json").stat().st_mtime_ns for k in stamps} == stamps

@@ -40,12 +40,18 @@ def sampled_eval_argv(record: dict, run_dir: Path, out_json: Path) -> list[str]:
     return argv
 
 
+def _reevaluated(path: Path, record: dict) -> bool:
+    """Whether ``path`` holds a re-evaluation of this very run (a cell trained again has new timings)."""
+    return path.exists() and json.loads(path.read_text()).get("timings") == record.get("timings")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sweep", required=True, help="results/<sweep> of a deck sweep")
     ap.add_argument("--out", required=True, help="the new sweep folder, e.g. results/<sweep>_sampled")
     ap.add_argument("--resume", action="store_true",
-                    help="skip the cells that OUT already holds (the evaluation is seeded, so they would not change)")
+                    help="skip the cells that OUT already holds a re-evaluation of, from the same run "
+                    "(the evaluation is seeded, so it would not change)")
     args = ap.parse_args(argv)
 
     manifest, records = load_results(args.sweep)
@@ -53,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "cells").mkdir(parents=True, exist_ok=True)
     done = [r for r in records if r and r.get("status") == "ok"]
     if args.resume:
-        done = [r for r in done if not (out / "cells" / f"{r['cell_id']}.json").exists()]
+        done = [r for r in done if not _reevaluated(out / "cells" / f"{r['cell_id']}.json", r)]
     for rec in tqdm(done, desc="re-evaluate", unit="cell"):
         run_dir = local_run_dir(args.sweep, rec["run_dir"])
         eval_json = out / "evals" / f"{rec['cell_id']}.json"
