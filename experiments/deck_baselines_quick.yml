@@ -3,18 +3,16 @@
 # cell at N = 2 on one core. Run it one N at a time; --resume skips the cells already done:
 #   embodied sweep --conf-file experiments/deck_baselines_quick.yml --max-concurrent 1 --resume --only N=4
 #   embodied report results/deck_baselines_quick
-# deck_baselines.yml is the full grid at 500k frames a cell, with EDPF-BDR in it.
+# Everything not set here comes from deck_baselines.yml, the full grid at 500k frames a cell with
+# EDPF-BDR in it; this grid drops the edpf_bdr variant (its cells are deck_main_quick's).
 name: deck_baselines_quick
+extends: deck_baselines.yml
 description: >-
   BenchMARL's MAPPO, QMIX and IPPO (zoo_configs/benchmarl.yml) on the deck, small deck, no
   disturbance, 120k training frames a cell (one frame = one step of one deck), the same task,
   budget, seeds and evaluation as deck_main_quick. The paper claims higher reward and clearly fewer
   collisions for EDPF-BDR, without numbers.
-env: embodied_envs/DeckSwarm-v0
 n_timesteps: 120000
-env_kwargs: {layout: small, disturbance: none}
-eval: {n_episodes: 20, seed: 10000}
-seeds: [0, 1, 2]
 grid:
   N:
     param: env_kwargs.num_agents
@@ -24,10 +22,3 @@ grid:
       mappo: {algo: mappo}
       qmix: {algo: qmix}
       ippo: {algo: ippo}
-report:
-  metrics:
-    - {name: success_rate, label: success (%), scale: 100}
-    - {name: cumulative_reward_mean, label: mean cumulative reward}
-    - {name: collisions, label: collisions}
-  curves: [success_rate, reward, collisions]
-  pivot: {rows: N, columns: algo}

@@ -98,6 +98,37 @@ def test_only_selects_cells_by_label_and_seed_and_names_bad_filters():
         select_cells(cfg, cells, ["seed=0", "seed=1"])
 
 
+def test_extends_takes_the_parents_keys_and_replaces_the_ones_it_sets(tmp_path):
+    (tmp_path / "full.yml").write_text(TINY)
+    (tmp_path / "quick.yml").write_text("name: tiny_quick\nextends: full.yml\nn_timesteps: 64\n")
+    parent, child = load_sweep(tmp_path / "full.yml"), load_sweep(tmp_path / "quick.yml")
+    assert child.name == "tiny_quick" and child.parents == [str(tmp_path / "full.yml")]
+    assert "extends" not in child.raw and child.raw["grid"] == parent.raw["grid"]
+    assert child.paper == parent.paper and child.report == parent.report
+    # the same cells as the parent's grid at the child's budget: the ids are those of that config
+    at_64 = expand(_parse(TINY.replace("n_timesteps: 128", "n_timesteps: 64")))
+    assert [c.cell_id for c in expand(child)] == [c.cell_id for c in at_64]
+    assert not {c.cell_id for c in expand(child)} & {c.cell_id for c in expand(parent)}
+    # the merged mapping alone rebuilds the cells (what sweep.json stores and the scripts reparse)
+    assert [c.cell_id for c in expand(parse_sweep(child.raw))] == [c.cell_id for c in at_64]
+
+
+def test_extends_errors_name_the_problem(tmp_path):
+    (tmp_path / "full.yml").write_text(TINY)
+    (tmp_path / "noname.yml").write_text("extends: full.yml\nn_timesteps: 64\n")
+    with pytest.raises(SweepConfigError, match="must set its own name"):
+        load_sweep(tmp_path / "noname.yml")
+    (tmp_path / "missing.yml").write_text("name: m\nextends: nowhere.yml\n")
+    with pytest.raises(SweepConfigError, match="nowhere.yml' does not exist"):
+        load_sweep(tmp_path / "missing.yml")
+    (tmp_path / "a.yml").write_text("name: a\nextends: b.yml\n")
+    (tmp_path / "b.yml").write_text("name: b\nextends: a.yml\n")
+    with pytest.raises(SweepConfigError, match="makes a cycle"):
+        load_sweep(tmp_path / "a.yml")
+    with pytest.raises(SweepConfigError, match="load the sweep with load_sweep"):
+        _parse("name: x\nextends: full.yml\n")
+
+
 def test_cell_argv_is_the_cli_command_line():
     cell = expand(_parse(TINY))[0]
     train, ev = cell_argv(cell.config, "LOG", "E.json", run_dir="RUN")

@@ -27,6 +27,12 @@ A sweep is a base cell, a grid of named axes, and a list of seeds::
       curves: [success_rate, D_current, lambda]
       pivot: {rows: N, columns: D_target}
 
+A sweep can extend another one (``extends: deck_main.yml``, a path relative to its own file): it
+starts from that file's top-level keys and each key it sets replaces the parent's whole value (no
+deep merge, so what a cell runs stays readable from the two files). It must set its own ``name``.
+A reduced-budget copy of a grid is then just ``name``, ``extends`` and ``n_timesteps``; its cells
+are the same configurations the parent's would be at that budget.
+
 The cells are the product of the axes (in YAML order) times the seeds (innermost). A cell's id is a
 hash of its resolved configuration (algo, env, conf file, env kwargs, hyperparameters, budget, extra
 train flags, eval settings, seed), so it is stable across runs and machines and changes exactly
@@ -59,7 +65,7 @@ DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
 #: the algorithm that needs no training: ``embodied eval --algo planner``
 PLANNER = "planner"
 #: top-level keys of a sweep file
-TOP_KEYS = ("name", "description", "algo", "env", "conf_file", "n_timesteps", "env_kwargs", "hyperparams",
+TOP_KEYS = ("name", "extends", "description", "algo", "env", "conf_file", "n_timesteps", "env_kwargs", "hyperparams",
             "train_args", "eval", "seeds", "grid", "paper", "report", "fresh_worker", "cpus_per_cell")  # fmt: skip
 #: the per-cell fields (top level = the base cell; an axis overrides them)
 CELL_KEYS = ("algo", "env", "conf_file", "n_timesteps", "env_kwargs", "hyperparams", "train_args", "eval")
@@ -116,6 +122,8 @@ class SweepConfig:
     raw: dict[str, Any] = field(default_factory=dict)
     text: str = ""
     path: str = ""
+    #: the files this one extends, nearest first (``extends:``, resolved); ``raw`` is the merged mapping
+    parents: list[str] = field(default_factory=list)
 
 
 def _unknown(where: str, keys: Any, allowed: tuple[str, ...]) -> None:
@@ -312,6 +320,8 @@ def parse_sweep(data: Any, text: str = "", path: str = "") -> SweepConfig:
     if not isinstance(data, dict):
         raise SweepConfigError(f"{path or 'sweep'}: the top level must be a mapping")
     _unknown(path or "sweep", data, TOP_KEYS)
+    if "extends" in data:
+        raise SweepConfigError(f"{path or 'sweep'}: 'extends' names a file; load the sweep with load_sweep(path)")
     name = data.get("name")
     if not isinstance(name, str) or not NAME_RE.match(name):
         raise SweepConfigError(f"name must be a folder-safe string ([A-Za-z0-9_.-]), got {name!r}")
@@ -340,17 +350,51 @@ def parse_sweep(data: Any, text: str = "", path: str = "") -> SweepConfig:
     return cfg
 
 
-def load_sweep(path: str | Path) -> SweepConfig:
-    """Read and check ``experiments/<name>.yml``."""
-    path = Path(path)
+def _read_yaml(path: Path) -> tuple[Any, str]:
     if not path.is_file():
         raise SweepConfigError(f"sweep file {str(path)!r} does not exist")
     text = path.read_text()
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text), text
     except yaml.YAMLError as err:
         raise SweepConfigError(f"{path}: not valid YAML: {err}") from err
-    return parse_sweep(data, text=text, path=str(path))
+
+
+def _resolve_extends(data: Any, path: Path) -> tuple[Any, list[str]]:
+    """``data`` with its ``extends`` chain merged in (child keys win), and the parent files, nearest first."""
+    parents: list[str] = []
+    seen = {path.resolve()}
+    while isinstance(data, dict) and "extends" in data:
+        ref = data["extends"]
+        if not isinstance(ref, str) or not ref:
+            raise SweepConfigError(f"{path}: extends must be the path of another sweep file, got {ref!r}")
+        shown = path.parent / ref  # as the user wrote it, for sweep.json and the errors
+        parent_path = shown.resolve()
+        if parent_path in seen:
+            raise SweepConfigError(f"{path}: extends {ref!r} makes a cycle")
+        seen.add(parent_path)
+        parent, _ = _read_yaml(parent_path)
+        if not isinstance(parent, dict):
+            raise SweepConfigError(f"{parent_path}: the top level must be a mapping")
+        if "name" not in data or data.get("name") == parent.get("name"):
+            raise SweepConfigError(
+                f"{path}: a sweep that extends {ref!r} must set its own name (its results folder)"
+            )
+        child = {k: v for k, v in data.items() if k != "extends"}
+        data = {**parent, **child}
+        parents.append(str(shown))
+        path = shown
+    return data, parents
+
+
+def load_sweep(path: str | Path) -> SweepConfig:
+    """Read and check ``experiments/<name>.yml``, following ``extends``."""
+    path = Path(path)
+    data, text = _read_yaml(path)
+    data, parents = _resolve_extends(data, path)
+    cfg = parse_sweep(data, text=text, path=str(path))
+    cfg.parents = parents
+    return cfg
 
 
 def _digest(obj: Any) -> str:

@@ -2,7 +2,8 @@
 
 ``results/<sweep>/`` receives:
 
-* ``sweep.json`` — the exact sweep config (YAML text and parsed), the package version, the cell list;
+* ``sweep.json`` — the exact sweep config (the file's YAML text, the files it extends, the merged
+  mapping), the package version, the cell list;
 * ``cells/<cell_id>.json`` — one record per cell (config, status, eval metrics, curve, timings,
   error and traceback of a failed cell), written by the driver as each cell finishes;
 * ``runs/<cell_id>/`` — the cell's run folder, ``eval.json`` and ``cell.log`` (on the node that ran
@@ -60,8 +61,9 @@ def sweep_manifest(cfg: SweepConfig, cells: list[Cell], extra: dict[str, Any] | 
         "name": cfg.name,
         "description": cfg.description,
         "conf_file": cfg.path,
+        "extends": cfg.parents,
         "config_text": cfg.text,
-        "config": cfg.raw,
+        "config": cfg.raw,  # merged with the files it extends: this alone rebuilds the cells
         "axes": {a: list(labels) for a, labels in cfg.axes.items()},
         "seeds": cfg.seeds,
         "versions": _versions(),

@@ -24,7 +24,6 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from embodied_algos.edpf_bdr.behaviour import behaviour_summary, behaviour_table, record_behaviour  # noqa: E402
@@ -54,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [v for v in variants if v not in labels]
     if unknown:
         sys.exit(f"--variants {unknown} are not {args.axis} labels of {args.sweep}; allowed: {labels}")
-    cfg = parse_sweep(yaml.safe_load(manifest["config_text"]), manifest["config_text"])
+    cfg = parse_sweep(manifest["config"], manifest["config_text"])  # the merged config: no extends left
     try:
         keep = {c.cell_id for c in select_cells(cfg, expand(cfg), args.only)} if args.only else None
     except SweepConfigError as exc:
