@@ -32,4 +32,5 @@ report:
     - {name: cumulative_reward_mean, label: mean cumulative reward}
     - {name: collisions, label: collisions}
   curves: [success_rate, reward, collisions, D_current, lambda]
+  targets: {D_current: hyperparams.D_target}
   pivot: {rows: N, columns: D_target}

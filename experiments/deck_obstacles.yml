@@ -24,6 +24,7 @@ report:
     - {name: collisions, label: collisions}
     - {name: collisions_obstacle, label: obstacle collisions}
   curves: [success_rate, reward, collisions, D_current, lambda]
+  targets: {D_current: hyperparams.D_target}
 paper:
   source: EDPF-BDR paper, table "Performance Comparison Under Sudden Obstacle Conditions (8 Robots)"
   note: "~0.00 is entered as 0"

@@ -26,6 +26,7 @@ report:
     - {name: cumulative_reward_mean, label: mean cumulative reward}
     - {name: collisions, label: collisions}
   curves: [success_rate, reward, D_current, lambda]
+  targets: {D_current: hyperparams.D_target}
   pivot: {rows: N, columns: D_target}
 paper:
   source: EDPF-BDR paper, table "Task Success Rate (%) Under Deck Sway Conditions"

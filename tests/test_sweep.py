@@ -46,6 +46,7 @@ paper:
 report:
   metrics: [{name: success_rate, label: success (%), scale: 100}, {name: cumulative_reward_mean, label: reward}]
   curves: [D_current]
+  targets: {D_current: hyperparams.D_target}
 """
 
 
@@ -78,6 +79,20 @@ def test_unknown_keys_are_clear_errors():
         _parse(TINY.replace("hyperparams.D_target: -1.0", "hyperparams.D_target: 1.0"))
     with pytest.raises(SweepConfigError, match="D_target='2' is not a label"):
         _parse(TINY.replace('{D_target: "1", success', '{D_target: "2", success'))
+
+
+def test_report_targets_name_a_curve_and_a_cell_key():
+    from embodied_algos.sweep.report import config_value
+
+    assert _parse(TINY).report["targets"] == {"D_current": "hyperparams.D_target"}
+    with pytest.raises(SweepConfigError, match=r"'lambda' is not one of report.curves \['D_current'\]"):
+        _parse(TINY.replace("targets: {D_current:", "targets: {lambda:"))
+    with pytest.raises(SweepConfigError, match="expected a dotted cell key"):
+        _parse(TINY.replace("{D_current: hyperparams.D_target}", "{D_current: D_target}"))
+    config = expand(_parse(TINY))[0].config
+    assert config_value(config, "hyperparams.D_target") == 0.5
+    assert config_value(config, "hyperparams.diversity_control") is None  # not set in this cell
+    assert config_value(config, "env") is None and config_value(config, None) is None  # not a number
 
 
 def test_only_selects_cells_by_label_and_seed_and_names_bad_filters():

@@ -74,7 +74,7 @@ EVAL_KEYS = ("n_episodes", "seed", "model", "stochastic", "env_kwargs")
 #: keys of a grid axis (``param`` + ``values``, or ``variants``)
 AXIS_KEYS = ("param", "values", "variants")
 PAPER_KEYS = ("source", "note", "entries")
-REPORT_KEYS = ("metrics", "curves", "pivot", "x")
+REPORT_KEYS = ("metrics", "curves", "targets", "pivot", "x")
 METRIC_KEYS = ("name", "label", "scale")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -269,6 +269,16 @@ def _check_report(report: dict[str, Any], axes: list[str]) -> dict[str, Any]:
         if not isinstance(curves, list) or not all(isinstance(c, str) for c in curves):
             raise SweepConfigError(f"report.curves must be a list of progress.csv column names, got {curves!r}")
         out["curves"] = list(curves)
+    if "targets" in report:
+        targets = _mapping("report.targets", report["targets"])
+        for col, key in targets.items():
+            if col not in out.get("curves", []):
+                raise SweepConfigError(f"report.targets: {col!r} is not one of report.curves {out.get('curves', [])}")
+            if not isinstance(key, str) or key.split(".")[0] not in CELL_KEYS:
+                raise SweepConfigError(
+                    f"report.targets.{col}: expected a dotted cell key such as hyperparams.D_target, got {key!r}"
+                )
+        out["targets"] = targets
     if "pivot" in report:
         pivot = _mapping("report.pivot", report["pivot"])
         _unknown("report.pivot", pivot, ("rows", "columns"))

@@ -9,7 +9,8 @@ numbers (the sweep's ``paper:`` block) stand beside ours. Writes::
     results/<sweep>/summary.json     every number in the tables (what the docs quote)
     results/<sweep>/tables.md        the tables alone, for the docs to embed
     results/<sweep>/<metric>.png     metric vs the x axis, one line per other-axis combination
-    results/<sweep>/curve_<col>.png  training curves (progress.csv columns), mean over seeds
+    results/<sweep>/curve_<col>.png  training curves (progress.csv columns), mean over seeds; dashed:
+                                     each group's config value named by report.targets
 """
 
 from __future__ import annotations
@@ -277,6 +278,18 @@ def _mean_curve(sweep_dir: Path, group: dict[str, Any], col: str) -> tuple[np.nd
     return runs[0][0][:n], y
 
 
+def config_value(config: dict[str, Any], dotted: str | None) -> float | None:
+    """The number at ``dotted`` (``hyperparams.D_target``) in a cell config, or None where it is not set."""
+    if not dotted:
+        return None
+    value: Any = config
+    for part in dotted.split("."):
+        if not isinstance(value, dict) or part not in value:
+            return None
+        value = value[part]
+    return None if isinstance(value, bool) or not isinstance(value, int | float) else float(value)
+
+
 def plot_curves(summary: dict[str, Any], sweep_dir: Path) -> list[Path]:
     """``curve_<col>.png``: each group's training curve (mean over seeds); one panel per x-axis label."""
     import matplotlib
@@ -285,6 +298,7 @@ def plot_curves(summary: dict[str, Any], sweep_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     cols = summary["report"].get("curves", DEFAULT_CURVES[summary["family"]])
+    targets = summary["report"].get("targets", {})
     axes = list(summary["axes"])
     facet = summary["report"].get("x") or (summary["report"].get("pivot") or {}).get("columns") or (axes[0] if axes else None)
     panels = summary["axes"][facet] if facet and len(axes) > 1 else [None]
@@ -301,6 +315,9 @@ def plot_curves(summary: dict[str, Any], sweep_dir: Path) -> list[Path]:
                     continue
                 label = ", ".join(f"{a}={v}" for a, v in g["labels"].items() if a != facet or panel is None) or "all"
                 ax.plot(c[0], c[1], color=f"C{i % 10}", label=label, lw=1.2)
+                target = config_value(g["config"], targets.get(col))
+                if target is not None:  # e.g. D_target under D_current: is the curve tracking it?
+                    ax.axhline(target, color=f"C{i % 10}", ls="--", lw=0.8, alpha=0.7)
                 i += 1
             ax.set_title(f"{facet} = {panel}" if panel is not None else f"{summary['name']}: {col}", fontsize=9)
             ax.set_xlabel("frames")
