@@ -7,3 +7,6 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
+
+#: the deck algorithms ``embodied train`` runs itself (ours and BenchMARL's); any other --algo goes to rl_zoo3
+DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")

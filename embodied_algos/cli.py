@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
+from embodied_algos import DECK_ALGOS
 from embodied_envs.registration import DECK_ENV_ID
 
 POLICIES = ("random", "heuristic")
-DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
 INSERTION_EVAL_ALGOS = ("residual_sac", "sac", "planner")
 #: subcommands handed over to rl_zoo3 with their flags untouched
 ZOO_SCRIPTS = {"enjoy": "enjoy", "record-video": "record_video"}

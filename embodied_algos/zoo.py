@@ -22,6 +22,7 @@ from typing import Any
 import yaml
 
 import embodied_envs  # noqa: F401  (registers the env ids with gymnasium)
+from embodied_algos import DECK_ALGOS
 
 #: keys that rl_zoo3's ExperimentManager consumes itself (not passed to the algorithm)
 ZOO_KEYS = frozenset({
@@ -226,6 +227,10 @@ def zoo_train_argv(argv: Sequence[str]) -> list[str]:
     env_id = _flag_value(argv, "--env")
     if algo is None or env_id is None:
         raise ZooConfigError("embodied train needs --algo and --env")
+    try:
+        _algo_class(algo)  # before the conf file: a typo in --algo must not read as a missing YAML
+    except ZooConfigError as err:
+        raise ZooConfigError(f"{err}; the deck algorithms are {', '.join(DECK_ALGOS)}") from None
     conf = _flag_value(argv, "--conf-file", "-conf", "--conf")
     if conf is None:
         conf = str(ZOO_CONFIGS / f"{algo}.yml")

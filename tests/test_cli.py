@@ -64,3 +64,11 @@ def test_sweep_only_with_an_unknown_label_is_a_clear_error(capsys):
     conf = str(Path(__file__).resolve().parents[1] / "experiments" / "deck_main_quick.yml")
     assert main(["sweep", "--conf-file", conf, "--only", "N=5"]) == 2  # before Ray or any cell starts
     assert "--only 'N=5': unknown N ['5']; allowed: ['2', '4', '6', '8']" in capsys.readouterr().err
+
+
+def test_unknown_algo_is_named_with_the_allowed_ones(capsys):
+    # not "zoo_configs/foo.yml does not exist": the typo is in --algo
+    assert main(["train", "--algo", "edpf_bdrr", "--env", "embodied_envs/DeckSwarm-v0"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown --algo 'edpf_bdrr'" in err and "'residual_sac'" in err
+    assert "the deck algorithms are edpf_bdr, mappo, qmix, ippo" in err

@@ -57,11 +57,10 @@ from typing import Any
 
 import yaml
 
+from embodied_algos import DECK_ALGOS
 from embodied_algos.edpf_bdr.config import ConfigError
 from embodied_envs.registration import DECK_ENV_ID
 
-#: deck algorithms, trained by our trainer or BenchMARL (``embodied train --algo ...``)
-DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
 #: the algorithm that needs no training: ``embodied eval --algo planner``
 PLANNER = "planner"
 #: top-level keys of a sweep file
