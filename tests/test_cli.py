@@ -72,3 +72,16 @@ def test_unknown_algo_is_named_with_the_allowed_ones(capsys):
     err = capsys.readouterr().err
     assert "unknown --algo 'edpf_bdrr'" in err and "'residual_sac'" in err
     assert "the deck algorithms are edpf_bdr, mappo, qmix, ippo" in err
+
+
+def test_a_corrupt_or_foreign_checkpoint_is_a_clear_error(tmp_path, capsys):
+    import torch
+
+    ckpt = tmp_path / "checkpoint.pt"
+    ckpt.write_text("garbage")
+    args = ["eval", "--algo", "edpf_bdr", "--env", "embodied_envs/DeckSwarm-v0", "--folder", str(tmp_path)]
+    assert main(args) == 2
+    assert "is not a readable checkpoint" in capsys.readouterr().err
+    torch.save({"agent": {}}, ckpt)
+    assert main(args) == 2
+    assert "is not an EDPF-BDR checkpoint (missing 'optim'" in capsys.readouterr().err

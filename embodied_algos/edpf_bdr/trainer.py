@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
-from embodied_algos.edpf_bdr.config import EDPFConfig
+from embodied_algos.edpf_bdr.config import ConfigError, EDPFConfig
 from embodied_algos.edpf_bdr.diversity import DiversityRegulator, pairwise_exact_w2
 from embodied_algos.edpf_bdr.fusion import fuse, log_prob
 from embodied_algos.edpf_bdr.loss import EDPFLoss
@@ -34,6 +34,25 @@ from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
 GROUP = "agents"
 CHECKPOINT = "checkpoint.pt"
+#: what every checkpoint written by :meth:`EDPFTrainer.save` holds (see ``state_dict``)
+CHECKPOINT_KEYS = ("agent", "optim", "regulator", "iteration", "frames", "core", "carry", "gen", "torch_rng",
+                   "cfg", "seed", "n_agents", "view_shape", "state_dim")  # fmt: skip
+
+
+class CheckpointError(ConfigError):
+    """A checkpoint file that cannot be read, or that is not one of this trainer's."""
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """``torch.load`` an EDPF-BDR checkpoint, with a clear error for a corrupt or foreign file."""
+    try:
+        ckpt = torch.load(path, weights_only=False)
+    except Exception as err:  # torch raises pickle, zip and value errors for a damaged file
+        raise CheckpointError(f"{path} is not a readable checkpoint ({type(err).__name__}: {err})") from err
+    missing = [k for k in CHECKPOINT_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
+    if missing:
+        raise CheckpointError(f"{path} is not an EDPF-BDR checkpoint (missing {', '.join(map(repr, missing))})")
+    return ckpt
 LOG_KEYS = ("success_rate", "reward", "collisions", "D_current", "lambda")
 
 
@@ -351,8 +370,11 @@ class EDPFTrainer:
 
     def load(self, path: str | Path) -> None:
         """Restore a checkpoint written by :meth:`save` into this trainer (same config)."""
-        ckpt = torch.load(path, weights_only=False)
-        self.agent.load_state_dict(ckpt["agent"])
+        ckpt = read_checkpoint(path)
+        try:
+            self.agent.load_state_dict(ckpt["agent"])
+        except RuntimeError as err:  # shapes differ: the checkpoint is of another swarm or network size
+            raise CheckpointError(f"{path} does not fit this run's config: {err}") from err
         self.optim.load_state_dict(ckpt["optim"])
         self.regulator.load_state_dict(ckpt["regulator"])
         self.iteration, self.frames = ckpt["iteration"], ckpt["frames"]
@@ -384,10 +406,7 @@ def load_run_agent(run_dir: str | Path) -> tuple[EDPFAgent, EDPFConfig, float, d
     path = run_dir / CHECKPOINT
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir} has no {CHECKPOINT}; is it an 'embodied train --algo edpf_bdr' run?")
-    ckpt = torch.load(path, weights_only=False)
-    for key in ("agent", "cfg", "n_agents", "view_shape", "state_dim", "regulator"):
-        if key not in ckpt:
-            raise ValueError(f"{path} is not an EDPF-BDR checkpoint (missing {key!r})")
+    ckpt = read_checkpoint(path)
     cfg = EDPFConfig.from_dict(ckpt["cfg"], where=str(path))
     agent = EDPFAgent(cfg, ckpt["n_agents"], tuple(ckpt["view_shape"]), ckpt["state_dim"])
     agent.load_state_dict(ckpt["agent"])
