@@ -111,7 +111,9 @@ def _algo_class(algo: str) -> type:
 
     register_with_rl_zoo()
     if algo not in zoo_utils.ALGOS:
-        raise ZooConfigError(f"unknown --algo {algo!r}; allowed: {sorted(zoo_utils.ALGOS)}")
+        raise ZooConfigError(
+            f"unknown --algo {algo!r}; allowed: {sorted(zoo_utils.ALGOS)}; the deck algorithms are {', '.join(DECK_ALGOS)}"
+        )
     return zoo_utils.ALGOS[algo]
 
 
@@ -145,6 +147,7 @@ def check_zoo_config(conf_file: str | Path, algo: str, env_id: str,
     Returns the merged section. Raises :class:`ZooConfigError` naming the bad key and the allowed
     ones: unknown algorithm / policy / extractor arguments, a missing env section, a bad beta.
     """
+    algo_cls = _algo_class(algo)  # first: a typo in --algo must not read as a missing zoo_configs/<algo>.yml
     path = Path(conf_file)
     if not path.is_file():
         raise ZooConfigError(f"--conf-file {str(path)!r} does not exist")
@@ -154,7 +157,6 @@ def check_zoo_config(conf_file: str | Path, algo: str, env_id: str,
         sections = sorted(data) if isinstance(data, dict) else []
         raise ZooConfigError(f"{path}: no section for {env_id!r}; sections: {sections}")
     section = {**(data[env_id] or {}), **(overrides or {})}
-    algo_cls = _algo_class(algo)
     where = f"{path} [{env_id}]"
     _check_keys(where, section, set(ZOO_KEYS) | _init_params(algo_cls))
     policy_cls = _policy_class(algo_cls, section.get("policy", "MlpPolicy"))
@@ -227,10 +229,6 @@ def zoo_train_argv(argv: Sequence[str]) -> list[str]:
     env_id = _flag_value(argv, "--env")
     if algo is None or env_id is None:
         raise ZooConfigError("embodied train needs --algo and --env")
-    try:
-        _algo_class(algo)  # before the conf file: a typo in --algo must not read as a missing YAML
-    except ZooConfigError as err:
-        raise ZooConfigError(f"{err}; the deck algorithms are {', '.join(DECK_ALGOS)}") from None
     conf = _flag_value(argv, "--conf-file", "-conf", "--conf")
     if conf is None:
         conf = str(ZOO_CONFIGS / f"{algo}.yml")

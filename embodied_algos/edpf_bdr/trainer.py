@@ -34,6 +34,7 @@ from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
 GROUP = "agents"
 CHECKPOINT = "checkpoint.pt"
+LOG_KEYS = ("success_rate", "reward", "collisions", "D_current", "lambda")
 #: what every checkpoint written by :meth:`EDPFTrainer.save` holds (see ``state_dict``)
 CHECKPOINT_KEYS = ("agent", "optim", "regulator", "iteration", "frames", "core", "carry", "gen", "torch_rng",
                    "cfg", "seed", "n_agents", "view_shape", "state_dim")  # fmt: skip
@@ -53,7 +54,6 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if missing:
         raise CheckpointError(f"{path} is not an EDPF-BDR checkpoint (missing {', '.join(map(repr, missing))})")
     return ckpt
-LOG_KEYS = ("success_rate", "reward", "collisions", "D_current", "lambda")
 
 
 def finished_episode_means(batch: TensorDict) -> dict[str, float]:
