@@ -15,7 +15,7 @@ Subcommands (flags follow rl_zoo3's spelling)::
     embodied eval --algo residual_sac|sac|planner --env INSERTION_ID [--folder RUN_DIR] [--n-episodes K]
     embodied pretrain-encoders --env INSERTION_ID [--episodes K] [--epochs E] [--out PATH]
     embodied sweep --conf-file experiments/NAME.yml [--address ADDR] [--max-concurrent K] [--resume]
-                   [--only AXIS=LABEL[,LABEL]]
+                   [--only AXIS=LABEL[,LABEL]] [--dry-run]
     embodied report results/NAME
 
 ``rollout`` runs a scripted or random policy, prints the episode metrics and writes a GIF/MP4.
@@ -144,6 +144,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--only", action="append", default=[], metavar="AXIS=LABEL[,LABEL]",
                     help="run only the cells with these labels (repeatable, 'seed' filters seeds), "
                          "e.g. --only task=RJ45 --only seed=0,1")  # fmt: skip
+    sw.add_argument("--dry-run", action="store_true",
+                    help="list the selected cells and whether each would run, rerun or be skipped; train nothing")
     sw.add_argument("--no-progress", action="store_true")
     sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser("report", help="markdown tables and PNG plots of a sweep's results")
@@ -319,8 +321,11 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``embodied sweep``: every cell of a sweep YAML through train + eval on Ray; 1 if any failed."""
-    from embodied_algos.sweep.runner import run_sweep
+    from embodied_algos.sweep.runner import describe_plan, plan_sweep, run_sweep
 
+    if args.dry_run:
+        print(describe_plan(plan_sweep(args.conf_file, args.results_dir, resume=args.resume, only=args.only)))
+        return 0
     summary = run_sweep(args.conf_file, results_dir=args.results_dir, address=args.address,
                         max_concurrent=args.max_concurrent, resume=args.resume, progress=not args.no_progress,
                         only=args.only)  # fmt: skip

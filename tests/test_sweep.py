@@ -226,6 +226,27 @@ def test_sweep_records_every_cell_and_a_failure_does_not_stop_the_others(swept):
             assert Path(rec["run_dir"]).name == "DeckSwarm-v0_1"
 
 
+def test_dry_run_lists_what_would_train_and_writes_nothing(swept, tmp_path, capsys):
+    from embodied_algos.cli import main
+    from embodied_algos.sweep.runner import plan_sweep
+
+    conf, sweep_dir, _ = swept
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in sweep_dir.rglob("*"))
+    plan = plan_sweep(conf, sweep_dir.parent, resume=True)
+    assert (len(plan.cells), len(plan.skipped), len(plan.todo)) == (6, 4, 2)
+    assert {c.labels["D_target"] for c in plan.todo} == {"bad"}  # failed cells run again
+    assert main(["sweep", "--conf-file", str(conf), "--results-dir", str(sweep_dir.parent),
+                 "--only", "D_target=1", "--dry-run"]) == 0  # fmt: skip
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out[:-1]] == ["rerun", "rerun"]  # no --resume: ok results replaced
+    assert "add --resume" in out[0] and "2 to train, 0 skipped, 2 selected of 6" in out[-1]
+    assert "2 finished results would be replaced" in out[-1]
+    fresh = plan_sweep(conf, tmp_path, resume=True, only=["seed=1"])
+    assert (len(fresh.selected), len(fresh.todo), fresh.previous) == (3, 3, {})
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in sweep_dir.rglob("*")) == before
+    assert not any(tmp_path.iterdir())
+
+
 def test_report_tables_match_the_json(swept):
     from embodied_algos.sweep.report import write_report
 

@@ -10,7 +10,8 @@
   it; on a multi-node cluster give the nodes a shared ``--results-dir``).
 
 A failed cell is recorded and the others go on; ``resume=True`` skips cells whose JSON says ``ok``
-(failed and missing cells run again).
+(failed and missing cells run again). :func:`plan_sweep` says which cells a run would train, without
+starting anything (``embodied sweep --dry-run``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import platform
 import subprocess
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +82,62 @@ def _failed_record(cell: Cell, exc: BaseException, started: float) -> dict[str, 
             "timings": {"total_s": time.time() - started}}  # fmt: skip
 
 
+@dataclass
+class SweepPlan:
+    """What a sweep run would do: the grid, the selected cells, and which of them it would train."""
+
+    cfg: SweepConfig
+    sweep_dir: Path
+    cells: list[Cell]
+    selected: list[Cell]
+    todo: list[Cell]
+    skipped: list[Cell]
+    previous: dict[str, str]  # cell_id -> status of the cell JSON already there ("ok" / "failed")
+
+
+def plan_sweep(
+    conf_file: str | Path, results_dir: str | Path = "results", resume: bool = False, only: list[str] | None = None
+) -> SweepPlan:
+    """Expand ``conf_file``, apply ``only`` and ``resume`` against ``results_dir``; nothing runs or is written."""
+    cfg = load_sweep(conf_file)
+    cells = expand(cfg)
+    selected = select_cells(cfg, cells, only) if only else cells
+    sweep_dir = Path(results_dir).resolve() / cfg.name
+    previous: dict[str, str] = {}
+    todo: list[Cell] = []
+    skipped: list[Cell] = []
+    for cell in selected:
+        old = load_cell_result(sweep_dir / "cells", cell.cell_id)
+        if old is not None:
+            previous[cell.cell_id] = str(old.get("status"))
+        (skipped if resume and previous.get(cell.cell_id) == "ok" else todo).append(cell)
+    return SweepPlan(cfg, sweep_dir, cells, selected, todo, skipped, previous)
+
+
+def describe_plan(plan: SweepPlan) -> str:
+    """One line per selected cell (``run`` / ``rerun`` / ``skip`` and why), then the counts."""
+    lines = []
+    skipped = {c.cell_id for c in plan.skipped}
+    for cell in plan.selected:
+        status = plan.previous.get(cell.cell_id)
+        if cell.cell_id in skipped:
+            action, why = "skip ", "finished"
+        elif status is None:
+            action, why = "run  ", "no result yet"
+        elif status == "ok":
+            action, why = "rerun", "finished; its result would be replaced: add --resume to keep it"
+        else:
+            action, why = "rerun", f"last status {status}"
+        labels = " ".join(f"{k}={v}" for k, v in cell.labels.items())
+        lines.append(f"{action} {cell.cell_id}  {labels} seed={cell.seed}  ({why})")
+    replaced = sum(plan.previous.get(c.cell_id) == "ok" for c in plan.todo)
+    lines.append(f"sweep {plan.cfg.name}: {len(plan.todo)} to train, {len(plan.skipped)} skipped, "
+                 f"{len(plan.selected)} selected of {len(plan.cells)}"
+                 + (f"; {replaced} finished results would be replaced" if replaced else "")
+                 + f" -> {plan.sweep_dir}")  # fmt: skip
+    return "\n".join(lines)
+
+
 def run_sweep(
     conf_file: str | Path,
     results_dir: str | Path = "results",
@@ -109,23 +167,13 @@ def run_sweep(
     import ray
     from tqdm.auto import tqdm
 
-    cfg = load_sweep(conf_file)
-    cells = expand(cfg)
-    selected = select_cells(cfg, cells, only) if only else cells
-    sweep_dir = Path(results_dir).resolve() / cfg.name
-    cells_dir, runs_dir = sweep_dir / "cells", sweep_dir / "runs"
-    cells_dir.mkdir(parents=True, exist_ok=True)
     if max_concurrent is not None and max_concurrent < 1:
         raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
-
-    todo: list[Cell] = []
-    skipped = 0
-    for cell in selected:
-        old = load_cell_result(cells_dir, cell.cell_id) if resume else None
-        if old is not None and old.get("status") == "ok":
-            skipped += 1
-        else:
-            todo.append(cell)
+    plan = plan_sweep(conf_file, results_dir, resume=resume, only=only)
+    cfg, cells, selected, todo, sweep_dir = plan.cfg, plan.cells, plan.selected, plan.todo, plan.sweep_dir
+    skipped = len(plan.skipped)
+    cells_dir, runs_dir = sweep_dir / "cells", sweep_dir / "runs"
+    cells_dir.mkdir(parents=True, exist_ok=True)
 
     started_ray = False
     if not ray.is_initialized():
