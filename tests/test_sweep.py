@@ -243,8 +243,14 @@ def test_dry_run_lists_what_would_train_and_writes_nothing(swept, tmp_path, caps
     assert "2 finished results would be replaced" in out[-1]
     fresh = plan_sweep(conf, tmp_path, resume=True, only=["seed=1"])
     assert (len(fresh.selected), len(fresh.todo), fresh.previous) == (3, 3, {})
+    assert not any(tmp_path.iterdir())  # planning creates no folder
+    broken = tmp_path / "results" / "tiny" / "cells"
+    broken.mkdir(parents=True)
+    (broken / f"{fresh.selected[0].cell_id}.json").write_text("{not json")
+    again = plan_sweep(conf, tmp_path / "results", resume=True, only=["seed=1"])
+    assert again.previous == {fresh.selected[0].cell_id: "unreadable"} and len(again.todo) == 3
+    (broken / f"{fresh.selected[0].cell_id}.json").unlink()
     assert sorted((p.name, p.stat().st_mtime_ns) for p in sweep_dir.rglob("*")) == before
-    assert not any(tmp_path.iterdir())
 
 
 def test_report_tables_match_the_json(swept):

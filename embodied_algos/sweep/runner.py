@@ -92,7 +92,7 @@ class SweepPlan:
     selected: list[Cell]
     todo: list[Cell]
     skipped: list[Cell]
-    previous: dict[str, str]  # cell_id -> status of the cell JSON already there ("ok" / "failed")
+    previous: dict[str, str]  # cell_id -> status of the cell JSON already there ("ok" / "failed" / "unreadable")
 
 
 def plan_sweep(
@@ -110,6 +110,8 @@ def plan_sweep(
         old = load_cell_result(sweep_dir / "cells", cell.cell_id)
         if old is not None:
             previous[cell.cell_id] = str(old.get("status"))
+        elif (sweep_dir / "cells" / f"{cell.cell_id}.json").exists():
+            previous[cell.cell_id] = "unreadable"
         (skipped if resume and previous.get(cell.cell_id) == "ok" else todo).append(cell)
     return SweepPlan(cfg, sweep_dir, cells, selected, todo, skipped, previous)
 
