@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from embodied_algos.evaluation import confidence_interval
+from embodied_algos.sweep.runner import load_cell_result
 
 #: metrics shown when the sweep's ``report.metrics`` is not given, by eval JSON family
 DEFAULT_METRICS = {
@@ -48,11 +49,7 @@ def load_results(sweep_dir: str | Path) -> tuple[dict[str, Any], list[dict[str, 
     manifest = json.loads(manifest_path.read_text())
     records: list[dict[str, Any] | None] = []
     for cell in manifest["cells"]:
-        path = sweep_dir / "cells" / f"{cell['cell_id']}.json"
-        try:
-            records.append(json.loads(path.read_text()))
-        except (OSError, ValueError):
-            records.append(None)
+        records.append(load_cell_result(sweep_dir, cell["cell_id"]))
     return manifest, records
 
 
@@ -260,10 +257,8 @@ def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
 def _mean_curve(sweep_dir: Path, group: dict[str, Any], col: str) -> tuple[np.ndarray, np.ndarray] | None:
     runs = []
     for cell_id in group["cells"]:
-        path = sweep_dir / "cells" / f"{cell_id}.json"
-        try:
-            rec = json.loads(path.read_text())
-        except (OSError, ValueError):
+        rec = load_cell_result(sweep_dir, cell_id)
+        if rec is None:
             continue
         curve = rec.get("curve") or {}
         if rec.get("status") == "ok" and col in curve:

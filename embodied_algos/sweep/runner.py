@@ -39,9 +39,14 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
-def load_cell_result(cells_dir: Path, cell_id: str) -> dict[str, Any] | None:
+def cell_json_path(sweep_dir: str | Path, cell_id: str) -> Path:
+    """Where a cell's record lives: ``<sweep_dir>/cells/<cell_id>.json``."""
+    return Path(sweep_dir) / "cells" / f"{cell_id}.json"
+
+
+def load_cell_result(sweep_dir: str | Path, cell_id: str) -> dict[str, Any] | None:
     """The cell's JSON, or None when it is missing or unreadable (then the cell runs again)."""
-    path = cells_dir / f"{cell_id}.json"
+    path = cell_json_path(sweep_dir, cell_id)
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError):
@@ -107,10 +112,10 @@ def plan_sweep(
     todo: list[Cell] = []
     skipped: list[Cell] = []
     for cell in selected:
-        old = load_cell_result(sweep_dir / "cells", cell.cell_id)
+        old = load_cell_result(sweep_dir, cell.cell_id)
         if old is not None:
             previous[cell.cell_id] = str(old.get("status"))
-        elif (sweep_dir / "cells" / f"{cell.cell_id}.json").exists():
+        elif cell_json_path(sweep_dir, cell.cell_id).exists():
             previous[cell.cell_id] = "unreadable"
         (skipped if resume and previous.get(cell.cell_id) == "ok" else todo).append(cell)
     return SweepPlan(cfg, sweep_dir, cells, selected, todo, skipped, previous)
@@ -212,7 +217,7 @@ def run_sweep(
                         record = ray.get(ref)
                     except Exception as exc:  # noqa: BLE001 - the task died; record it and go on
                         record = _failed_record(cell, exc, t0)
-                    _write_json(cells_dir / f"{cell.cell_id}.json", record)
+                    _write_json(cell_json_path(sweep_dir, cell.cell_id), record)
                     ok = record.get("status") == "ok"
                     counts["ok" if ok else "failed"] += 1
                     if not ok:

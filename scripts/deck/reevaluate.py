@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 from embodied_algos.cli import main as embodied
 from embodied_algos.sweep.cell import local_run_dir
 from embodied_algos.sweep.report import load_results, write_report
+from embodied_algos.sweep.runner import cell_json_path
 
 
 def sampled_eval_argv(record: dict, run_dir: Path, out_json: Path) -> list[str]:
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "cells").mkdir(parents=True, exist_ok=True)
     done = [r for r in records if r and r.get("status") == "ok"]
     if args.resume:
-        done = [r for r in done if not _reevaluated(out / "cells" / f"{r['cell_id']}.json", r)]
+        done = [r for r in done if not _reevaluated(cell_json_path(out, r["cell_id"]), r)]
     for rec in tqdm(done, desc="re-evaluate", unit="cell"):
         run_dir = local_run_dir(args.sweep, rec["run_dir"])
         eval_json = out / "evals" / f"{rec['cell_id']}.json"
@@ -69,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
         if rc:
             sys.exit(f"embodied {' '.join(cmd)} exited with {rc}")
         new = {**rec, "eval": json.loads(eval_json.read_text()), "eval_argv": cmd,
-               "reevaluated_from": str(Path(args.sweep) / "cells" / f"{rec['cell_id']}.json")}  # fmt: skip
-        (out / "cells" / f"{rec['cell_id']}.json").write_text(json.dumps(new, indent=2))
+               "reevaluated_from": str(cell_json_path(args.sweep, rec["cell_id"]))}  # fmt: skip
+        cell_json_path(out, rec["cell_id"]).write_text(json.dumps(new, indent=2))
     name = out.name
     manifest = {**manifest, "name": name,
                 "description": manifest.get("description", "") + " Re-evaluated with sampled actions "
