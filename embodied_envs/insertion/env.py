@@ -58,7 +58,7 @@ class InsertionState:
         tilt: angle between the part axis and the insertion axis (rad).
         yaw: rotation of the part about the insertion axis relative to the receptacle (rad).
         force: magnitude of the bias-compensated wrist force (N).
-        inside: the tip is below the mouth and within the aperture.
+        inside: the tip is below the mouth, within the aperture and above the floor's underside.
         success: seated within the tolerances.
     """
 
@@ -520,7 +520,7 @@ class InsertionEnv(ManipulationEnv):
         g = self.geometry
         l_x, l_y, l_z = float(rel[2]), float(rel[0]), float(rel[1])
         force = float(np.linalg.norm(self.wrist_ft()[:3]))
-        inside = (l_x < g.depth and abs(l_y) < g.cavity_width / 2 and abs(l_z) < g.cavity_height / 2)
+        inside = l_x < g.depth and g.distance_outside_cavity(l_x, l_y, l_z) == 0.0
         success = (inside and l_x <= self.success_depth_tol
                    and math.hypot(l_y, l_z) <= self.success_lateral_tol
                    and tilt <= self.success_tilt_tol)
@@ -529,9 +529,9 @@ class InsertionEnv(ManipulationEnv):
     def reward_from_state(self, st: InsertionState, success: bool) -> tuple[float, str]:
         """The paper's reward for a state and a success flag (geometric or vision)."""
         g = self.geometry
-        excess = math.hypot(max(0.0, abs(st.l_y) - g.cavity_width / 2), max(0.0, abs(st.l_z) - g.cavity_height / 2))
+        outside = g.distance_outside_cavity(st.l_x, st.l_y, st.l_z)
         return insertion_reward(self.reward_config, st.l_x * 1e3, g.depth * 1e3, st.force, success,
-                                lateral_excess_mm=excess * 1e3)
+                                outside_mm=outside * 1e3)
 
     def reward(self, action=None):
         """robosuite API: reward of the current state (geometric success)."""

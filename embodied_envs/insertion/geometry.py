@@ -22,6 +22,7 @@ the rounded entry edges of real jacks and the flared EMI fingers of real cages.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 MM = 1e-3
@@ -64,6 +65,18 @@ class ConnectorGeometry:
     chamfer: float
     friction: float
     source: str
+
+    def distance_outside_cavity(self, l_x: float, l_y: float, l_z: float) -> float:
+        """How far a point (receptacle frame, seat at the origin) is outside the cavity's column.
+
+        Zero inside the aperture's outline above the floor's underside; otherwise the distance
+        sideways beyond the outline combined with the distance below the floor. Above the mouth
+        it is the sideways distance only (a tip over the opening is 0).
+        """
+        side = math.hypot(max(0.0, abs(l_y) - self.cavity_width / 2), max(0.0, abs(l_z) - self.cavity_height / 2))
+        # under the receptacle: the tip can get there only by going around it, never through it
+        below = max(0.0, -l_x - self.wall)
+        return math.hypot(side, below)
 
     @property
     def clearance_width(self) -> float:

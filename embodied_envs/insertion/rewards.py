@@ -13,10 +13,14 @@ axis (millimetres; ``l_x = d`` at the mouth, ``0`` when seated), ``d`` the inser
 "In the receptacle" means *inside the aperture*, not only below the mouth plane: the paper's cases
 assume the tip can only get below the mouth through the opening, but in simulation it can also go
 around the receptacle, and with the cases keyed on ``l_x`` alone a policy is paid the insertion
-reward for pushing the plug down *beside* the jack (ResidualSAC found exactly that). So a tip
-that is not inside the aperture is always in the approach case, with
-``l_eff = max(l_x, d) + e`` where ``e`` (mm) is how far the tip is laterally outside the
-aperture: above the opening (``e = 0``) this is the paper's ``lambda1 (c_a - l_x)`` unchanged.
+reward for pushing the plug down *beside* the jack (ResidualSAC found exactly that), or, once
+past the floor's level, for sliding it *under* the receptacle, where ``l_x < 0`` pays more than
+seating (plain SAC found that on SFP: the module 48 mm below the seat, 1.8 a step, return 318 in
+200 steps against 200 for a success). So a tip that is not inside the cavity is always in the
+approach case, with ``l_eff = max(l_x, d) + e`` where ``e`` (mm) is how far the tip is outside
+the cavity (sideways beyond the aperture, and below the floor's underside;
+:meth:`~embodied_envs.insertion.geometry.ConnectorGeometry.distance_outside_cavity`): above the
+opening (``e = 0``) this is the paper's ``lambda1 (c_a - l_x)`` unchanged.
 
 ``c_a`` and ``c_b`` default to ``d`` (in mm) so the reward is continuous at the mouth: negative
 and rising while approaching, positive and rising while inserting.
@@ -60,18 +64,19 @@ class RewardConfig:
 
 
 def insertion_reward(cfg: RewardConfig, l_x_mm: float, depth_mm: float, force: float,
-                     success: bool, lateral_excess_mm: float = 0.0) -> tuple[float, str]:
+                     success: bool, outside_mm: float = 0.0) -> tuple[float, str]:
     """Reward and the name of the case that produced it (``approach``/``jam``/``insert``/``success``).
 
-    ``lateral_excess_mm`` is how far the tip is outside the aperture sideways (0 when it is
-    within the opening's outline); a tip outside the aperture is never "in" (module docstring).
+    ``outside_mm`` is how far the tip is outside the cavity (sideways beyond the opening's
+    outline or below the floor; 0 within the column above the floor); a tip outside the cavity
+    is never "in" (module docstring).
     """
     if success:
         return float(cfg.success_bonus), "success"
     c_a = depth_mm if cfg.c_a is None else cfg.c_a
     c_b = depth_mm if cfg.c_b is None else cfg.c_b
-    if l_x_mm >= depth_mm or lateral_excess_mm > 0.0:
-        return float(cfg.lambda1 * (c_a - (max(l_x_mm, depth_mm) + lateral_excess_mm))), "approach"
+    if l_x_mm >= depth_mm or outside_mm > 0.0:
+        return float(cfg.lambda1 * (c_a - (max(l_x_mm, depth_mm) + outside_mm))), "approach"
     if force > cfg.force_threshold:
         return float(cfg.lambda2 * (c_b - l_x_mm)), "jam"
     return float(cfg.lambda3 * (c_b - l_x_mm)), "insert"

@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 from insertion_helpers import ENV_IDS, EXACT
 
+from embodied_envs.insertion.env import InsertionState
+from embodied_envs.insertion.geometry import SFP
 from embodied_envs.insertion.rewards import RewardConfig, insertion_reward
 
 
@@ -112,10 +114,34 @@ def test_reward_cases():
     assert case == "insert" and r == pytest.approx(0.02 * 10)
     assert insertion_reward(cfg, 0.0, 15.0, 1.0, True) == (200.0, "success")
     # below the mouth plane but beside the receptacle: still approaching, paid by the distance
-    r, case = insertion_reward(cfg, l_x_mm=2.0, depth_mm=15.0, force=1.0, success=False, lateral_excess_mm=3.0)
+    r, case = insertion_reward(cfg, l_x_mm=2.0, depth_mm=15.0, force=1.0, success=False, outside_mm=3.0)
     assert case == "approach" and r == pytest.approx(0.01 * (15 - 18))
-    r_above, _ = insertion_reward(cfg, l_x_mm=20.0, depth_mm=15.0, force=0.0, success=False, lateral_excess_mm=3.0)
+    r_above, _ = insertion_reward(cfg, l_x_mm=20.0, depth_mm=15.0, force=0.0, success=False, outside_mm=3.0)
     assert r_above == pytest.approx(0.01 * (15 - 23))
+
+
+def test_a_tip_under_the_receptacle_is_outside_and_paid_as_approaching():
+    """Found by plain SAC on SFP: the module slid under the cage to l_x = -48 mm, inside the
+    aperture's outline, and collected more than a success would pay (return 318 vs 200)."""
+    g = SFP
+    assert g.distance_outside_cavity(0.010, 0.001, 0.001) == 0.0  # in the cavity
+    assert g.distance_outside_cavity(-0.5 * g.wall, 0.0, 0.0) == 0.0  # pressing into the (soft) floor
+    assert g.distance_outside_cavity(-0.048, -0.002, -0.001) == pytest.approx(0.048 - g.wall)
+    beside = g.distance_outside_cavity(0.010, g.cavity_width / 2 + 0.003, 0.0)
+    assert beside == pytest.approx(0.003)
+    assert g.distance_outside_cavity(0.100, 0.0, 0.0) == 0.0  # above the opening
+    env = gym.make(ENV_IDS["sfp"], obs_mode="state", **EXACT)
+    try:
+        env.reset(seed=0)
+        sim = env.unwrapped.sim
+        under = InsertionState(l_x=-0.048, l_y=-0.0023, l_z=-0.0014, tilt=0.26, yaw=0.0, force=0.0,
+                               inside=False, success=False)
+        r, case = sim.reward_from_state(under, success=False)
+        seated_no_bonus, _ = sim.reward_from_state(InsertionState(0.002, 0.0, 0.0, 0.0, 0.0, 0.0, True, False),
+                                                   success=False)
+    finally:
+        env.close()
+    assert case == "approach" and r < 0.0 < seated_no_bonus
 
 
 def test_fingers_grasp_holds_the_part_and_lets_it_move():
