@@ -13,16 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import gymnasium as gym
 
-import gymnasium as gym  # noqa: E402
-
-import embodied_algos  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch is imported)
-import embodied_envs  # noqa: E402,F401  (registers the env ids)
-from embodied_algos.residual_sac.runs import load_zoo_run  # noqa: E402
+import embodied_envs  # noqa: F401  (registers the env ids; sets MUJOCO_GL and OMP_WAIT_POLICY)
+from embodied_algos.residual_sac.runs import load_zoo_run
 
 POSE_KEYS = ("l_x", "l_y", "l_z")
 
