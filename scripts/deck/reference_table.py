@@ -5,6 +5,8 @@ The JSON files come from (one per swarm size N)::
     embodied rollout --policy heuristic --env-kwargs num_agents:N layout:small --episodes 20 \
         --seed 10000 --video '' --json results/deck_reference/heuristic_NN.json
 
+and, for the large deck, ``layout:large`` with ``--json results/deck_reference/heuristic_NN_large.json``.
+
 Usage::
 
     python scripts/deck/reference_table.py [--dir results/deck_reference]   # -> <dir>/table.md
@@ -22,13 +24,14 @@ COLUMNS = (("success_rate", "success (%)", 100.0), ("cumulative_reward_mean", "m
 
 
 def reference_table(folder: str | Path) -> str:
-    """One row per ``heuristic_N*.json`` in ``folder``, ordered by N: means over the episodes."""
+    """One row per ``heuristic_N*.json`` in ``folder``, by deck layout then N: means over the episodes."""
     runs = [json.loads(p.read_text()) for p in Path(folder).glob("heuristic_N*.json")]
-    runs.sort(key=lambda r: r["env_kwargs"]["num_agents"])
-    head = ["N", "policy", "episodes", *(label for _, label, _ in COLUMNS)]
+    runs.sort(key=lambda r: (r["env_kwargs"].get("layout") != "small", r["env_kwargs"]["num_agents"]))
+    head = ["deck", "N", "policy", "episodes", *(label for _, label, _ in COLUMNS)]
     lines = ["| " + " | ".join(head) + " |", "| " + " | ".join("---" for _ in head) + " |"]
     for r in runs:
-        cells = [str(r["env_kwargs"]["num_agents"]), r["policy"], str(len(r["episodes"]))]
+        kw = r["env_kwargs"]
+        cells = [str(kw.get("layout", "small")), str(kw["num_agents"]), r["policy"], str(len(r["episodes"]))]
         cells += [f"{r['summary'][key] * scale:.2f}" for key, _, scale in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
