@@ -7,6 +7,8 @@ the state configuration, collects ``--warmup`` steps, then times ``--steps`` tra
 takes, and the wall time that the paper's 1.25 M steps would need at that speed.
 
     python benchmarks/residual_sac_pixel_throughput.py --steps 60
+    python benchmarks/residual_sac_pixel_throughput.py --modes state --steps 30 --threads 1 \
+        --out benchmarks/results/residual_sac_state_throughput.json    # the state mode alone
 """
 
 from __future__ import annotations
@@ -69,6 +71,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--modes", nargs="+", choices=("pixels", "state"), default=["pixels", "state"],
+                        help="which configurations to time (the state mode runs 10x --steps)")
     parser.add_argument("--out", default="benchmarks/results/residual_sac_pixel_throughput.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -76,13 +80,16 @@ def main() -> None:
               "paper_steps": PAPER_STEPS, "command": "python " + " ".join(sys.argv)}
     for name, env_id, steps in (("pixels", "embodied_envs/RJ45Insertion-v0", args.steps),
                                 ("state", "embodied_envs/RJ45InsertionState-v0", args.steps * 10)):
+        if name not in args.modes:
+            continue
         model = build(env_id, buffer_size=args.warmup + steps + 10)
         result[name] = {"env_id": env_id, **time_training(model, args.warmup, steps)}
         r = result[name]
         print(f"{name:>6}: {r['train_steps_per_s']:.2f} training steps/s ({r['update_s'] * 1e3:.0f} ms per update, "
               f"batch {r['batch_size']}); 1.25 M steps would take {r['paper_budget_hours']:.0f} h here")
         model.env.close()
-    result["pixels_vs_state_ratio"] = result["pixels"]["train_steps_per_s"] / result["state"]["train_steps_per_s"]
+    if "pixels" in result and "state" in result:
+        result["pixels_vs_state_ratio"] = result["pixels"]["train_steps_per_s"] / result["state"]["train_steps_per_s"]
     write_json(result, args.out)
 
 

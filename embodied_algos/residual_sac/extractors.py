@@ -190,22 +190,48 @@ class CausalConvEncoder(nn.Module):
 
         Equal to ``step_features(x)[..., -1]``, but each layer is evaluated only at the time steps
         the newest output depends on (for T = 8 and dilations 1, 2, 4, 4: 4 + 2 + 2 + 1 positions
-        instead of 4 x 8), as one matmul over the gathered kernel taps: ~3x fewer FLOPs.
+        instead of 4 x 8), each as one matrix product with the layer's kernel spread over those
+        positions (:meth:`_layer_matrices`). On these 8-step windows a CPU convolution, or a gather
+        of the kernel taps, costs more in per-op overhead than in arithmetic.
         """
-        h = self.normalize(x)
-        for layer, act, taps in zip(self.convs[::2], self.convs[1::2], self._taps(x.shape[-1]), strict=True):
-            padded = torch.cat([h, h.new_zeros(*h.shape[:-1], 1)], dim=-1)  # index -1: the zero padding
-            cols = padded[:, :, taps].permute(0, 2, 1, 3).flatten(2)  # (B, |out|, C_in * K)
-            h = act(F.linear(cols, layer.weight.flatten(1), layer.bias)).transpose(1, 2)  # (B, C_out, |out|)
-        return torch.tanh(self.head(h[..., -1]))
+        h = self.normalize(x).flatten(1)  # (B, C * T): channel-major, time-minor
+        for (matrix, bias), act in zip(self._layer_matrices(x.shape[-1]), self.convs[1::2], strict=True):
+            h = act(torch.addmm(bias, h, matrix))  # (B, C_out * |out|), the next layer's input layout
+        return torch.tanh(self.head(h))  # the last layer computes only the newest step: (B, hidden)
 
-    def _taps(self, t: int) -> list[torch.Tensor]:
-        """Per layer, ``(|out|, K)`` indices into its computed inputs (plus a zero column at -1).
+    def _layer_matrices(self, t: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Per layer, ``(M, b)`` with ``conv(h)[:, o, p] = (h.flatten(1) @ M + b)[:, o * |out| + p]``.
 
-        Row ``i`` lists, oldest first, the kernel taps of the ``i``-th output position the
-        newest output of a window of ``t`` steps depends on.
+        ``M[(c, s), (o, p)]`` is the kernel weight ``W[o, c, k]`` of the tap ``k`` that reads input
+        position ``s`` for output position ``p`` (zero where none does; the causal zero padding
+        drops out). Built from the weights on each call while they can take gradients; kept, and
+        rebuilt only when a weight changes (``_version``), when no gradient can flow (the frozen
+        encoders of an SAC update).
         """
-        cache = self.__dict__.setdefault("_taps_cache", {})
+        layers = list(self.convs[::2])
+        grad = torch.is_grad_enabled() and any(p.requires_grad for p in self.parameters())
+        key = (t, *((p.data_ptr(), p._version, p.dtype, p.device) for layer in layers for p in (layer.weight, layer.bias)))
+        cache = self.__dict__.setdefault("_matrix_cache", {})
+        if not grad and key in cache:
+            return cache[key]
+        matrices = []
+        for layer, select in zip(layers, self._tap_selections(t), strict=True):
+            select = select.to(layer.weight)
+            matrix = torch.einsum("ock,ksp->csop", layer.weight, select).flatten(0, 1).flatten(1)
+            matrices.append((matrix, layer.bias.repeat_interleave(select.shape[-1])))
+        if not grad:
+            cache.clear()
+            cache[key] = matrices
+        return matrices
+
+    def _tap_selections(self, t: int) -> list[torch.Tensor]:
+        """Per layer, the one-hot ``(K, |in|, |out|)``: tap ``k`` of output ``p`` reads input ``s``.
+
+        ``|in|`` are the positions the layer below computed (the whole window for the first
+        layer), ``|out|`` the positions the newest output depends on, oldest first; a tap that
+        falls in the causal zero padding selects nothing.
+        """
+        cache = self.__dict__.setdefault("_selection_cache", {})
         if t not in cache:
             layers = list(self.convs[::2])
             needed, plan = [t - 1], []
@@ -214,8 +240,13 @@ class CausalConvEncoder(nn.Module):
                 # the first layer reads the whole window, the others what the layer below computed
                 inputs = list(range(t)) if i == 0 else sorted(
                     {p - j * d for p in needed for j in range(k) if p - j * d >= 0})
-                plan.insert(0, torch.tensor([[inputs.index(p - j * d) if p - j * d >= 0 else -1
-                                              for j in range(k - 1, -1, -1)] for p in needed]))
+                select = torch.zeros(k, len(inputs), len(needed))
+                for out_index, p in enumerate(needed):
+                    for tap in range(k):  # weight index k - 1 reads p, index 0 reads p - (k - 1) d
+                        s = p - (k - 1 - tap) * d
+                        if s >= 0:
+                            select[tap, inputs.index(s), out_index] = 1.0
+                plan.insert(0, select)
                 needed = inputs
             cache[t] = plan
         return cache[t]

@@ -216,6 +216,19 @@ def test_newest_step_forward_equals_full_evaluation(channels, n_layers, window):
     torch.testing.assert_close(g_fast, g_full, rtol=1e-4, atol=1e-6)
 
 
+def test_kept_layer_matrices_follow_a_weight_change():
+    torch.manual_seed(2)
+    enc = CausalConvEncoder(6, 4).requires_grad_(False)
+    x = torch.randn(5, 6, 8)
+    with torch.no_grad():
+        before = enc(x)
+        assert enc(x) is not before and torch.equal(enc(x), before)  # the kept matrices give the same
+        enc.convs[2].weight.mul_(0.5)  # an in-place change, as an optimiser step or load_state_dict makes
+        after = enc(x)
+    assert not torch.allclose(after, before)
+    torch.testing.assert_close(after, enc.step_features(x)[..., -1], rtol=1e-5, atol=1e-6)
+
+
 # ----------------------------------------------------------------------------- pretraining
 
 
