@@ -346,3 +346,19 @@ def test_local_run_dir_finds_a_moved_sweeps_run(tmp_path):
     assert local_run_dir(tmp_path / "other", str(moved)) == moved  # still where it ran
     with pytest.raises(FileNotFoundError, match="does not exist"):
         local_run_dir(tmp_path, "/nowhere/run")
+
+
+def test_training_curves_join_the_iterations_where_episodes_ended(tmp_path):
+    from embodied_algos.sweep.report import _mean_curve
+
+    nan = float("nan")
+    (tmp_path / "cells").mkdir()
+    curves = {"a": [nan, 0.2, nan, nan, 0.4], "b": [nan, 0.4, nan, nan, nan]}
+    for cell_id, success in curves.items():
+        record = {"status": "ok", "curve": {"frames": [10, 20, 30, 40, 50], "success_rate": success}}
+        (tmp_path / "cells" / f"{cell_id}.json").write_text(json.dumps(record))
+    x, y = _mean_curve(tmp_path, {"cells": ["a", "b"]}, "success_rate")
+    assert x.tolist() == [20, 50] and np.allclose(y, [0.3, 0.4])  # a line, not isolated points between NaNs
+    record = {"status": "ok", "curve": {"frames": [10], "success_rate": [nan]}}
+    (tmp_path / "cells" / "c.json").write_text(json.dumps(record))
+    assert _mean_curve(tmp_path, {"cells": ["c"]}, "success_rate") is None  # no episode ended: no line

@@ -270,7 +270,10 @@ def _mean_curve(sweep_dir: Path, group: dict[str, Any], col: str) -> tuple[np.nd
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (no episode ended yet)
         y = np.nanmean(np.stack([r[1][:n] for r in runs]), axis=0)
-    return runs[0][0][:n], y
+    # Episode metrics exist only at the iterations where episodes ended (on the deck, every few
+    # iterations): a line through the NaNs between them would draw nothing.
+    keep = np.isfinite(y)
+    return (runs[0][0][:n][keep], y[keep]) if keep.any() else None
 
 
 def config_value(config: dict[str, Any], dotted: str | None) -> float | None:
