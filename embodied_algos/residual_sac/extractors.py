@@ -208,20 +208,20 @@ class CausalConvEncoder(nn.Module):
         rebuilt only when a weight changes (``_version``), when no gradient can flow (the frozen
         encoders of an SAC update).
         """
-        layers = list(self.convs[::2])
-        grad = torch.is_grad_enabled() and any(p.requires_grad for p in self.parameters())
-        key = (t, *((p.data_ptr(), p._version, p.dtype, p.device) for layer in layers for p in (layer.weight, layer.bias)))
-        cache = self.__dict__.setdefault("_matrix_cache", {})
-        if not grad and key in cache:
-            return cache[key]
+        layers = self.convs[::2]
+        keep = not (torch.is_grad_enabled() and any(p.requires_grad for p in layers.parameters()))
+        if keep:
+            key = (t, *((p.data_ptr(), p._version, p.dtype, p.device) for p in layers.parameters()))
+            kept = self.__dict__.get("_kept_matrices")
+            if kept is not None and kept[0] == key:
+                return kept[1]
         matrices = []
         for layer, select in zip(layers, self._tap_selections(t), strict=True):
             select = select.to(layer.weight)
             matrix = torch.einsum("ock,ksp->csop", layer.weight, select).flatten(0, 1).flatten(1)
             matrices.append((matrix, layer.bias.repeat_interleave(select.shape[-1])))
-        if not grad:
-            cache.clear()
-            cache[key] = matrices
+        if keep:
+            self.__dict__["_kept_matrices"] = (key, matrices)
         return matrices
 
     def _tap_selections(self, t: int) -> list[torch.Tensor]:

@@ -26,12 +26,14 @@ COLUMNS = (("success_rate", "success (%)", 100.0), ("cumulative_reward_mean", "m
 def reference_table(folder: str | Path) -> str:
     """One row per ``heuristic_N*.json`` in ``folder``, by deck layout then N: means over the episodes."""
     runs = [json.loads(p.read_text()) for p in Path(folder).glob("heuristic_N*.json")]
-    runs.sort(key=lambda r: (r["env_kwargs"].get("layout") != "small", r["env_kwargs"]["num_agents"]))
+    def layout(run: dict) -> str:
+        return run["env_kwargs"].get("layout", "small")  # the env's default deck
+
+    runs.sort(key=lambda r: (layout(r) != "small", r["env_kwargs"]["num_agents"]))
     head = ["deck", "N", "policy", "episodes", *(label for _, label, _ in COLUMNS)]
     lines = ["| " + " | ".join(head) + " |", "| " + " | ".join("---" for _ in head) + " |"]
     for r in runs:
-        kw = r["env_kwargs"]
-        cells = [str(kw.get("layout", "small")), str(kw["num_agents"]), r["policy"], str(len(r["episodes"]))]
+        cells = [layout(r), str(r["env_kwargs"]["num_agents"]), r["policy"], str(len(r["episodes"]))]
         cells += [f"{r['summary'][key] * scale:.2f}" for key, _, scale in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
