@@ -124,3 +124,10 @@ def test_deck_behaviour_tables_equal_their_json():
     assert found
     for path in found:
         assert (path.parent / "table.md").read_text() == behaviour_table(json.loads(path.read_text()))
+
+
+def test_best_vs_last_table_equals_the_cell_and_eval_json():
+    table = ROOT / "results" / "insertion_last" / "table.md"
+    expected = results_table.best_vs_last_table(ROOT / "results" / "insertion", ROOT / "results" / "insertion_last")
+    assert table.read_text() == expected
+    assert expected.count("\n") == 2 + len(list((ROOT / "results" / "insertion_last").glob("*.json")))

@@ -5,7 +5,9 @@
 One row per ``benchmarks/results/insertion_learning_*.json``: the seeded evaluation closest to
 (not after) ``--at-minutes`` of training and the best one, beside the paper's figures.
 ``--over-seeds`` instead groups the runs that differ only by seed (a ``_seed<k>`` tag) and gives
-the mean and Student-t 95 % interval over seeds.
+the mean and Student-t 95 % interval over seeds. ``--best-vs-last DIR`` instead sets the grid's
+best-model evaluations (``results/insertion/cells``) beside the last models' evaluations in DIR
+(``<cell_id>.json``, written by ``embodied eval --model last``) on the same episodes.
 """
 
 from __future__ import annotations
@@ -117,6 +119,28 @@ def eval_table(results: str | Path = "results/insertion_eval") -> str:
     return "\n".join(lines) + "\n"
 
 
+def _fmt_eval(m: dict) -> str:
+    return f"{100 * m['success']['mean']:.0f} % / {m['return']['mean']:.0f} / {m['mean_q']['mean']:.0f}"
+
+
+def best_vs_last_table(sweep: str | Path = "results/insertion", last: str | Path = "results/insertion_last") -> str:
+    """Markdown table: each grid cell's best model (the best of rl_zoo3's in-training evaluations) beside
+    its last model, both evaluated on the cell's own episodes (one row per ``<last>/<cell_id>.json``)."""
+    lines = ["| task | method | seed | best model from (steps) | best model: success / return / Q "
+             "| last model (100k): success / return / Q |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    rows = []
+    for path in sorted(Path(last).glob("*.json")):
+        cell = json.loads((Path(sweep) / "cells" / path.name).read_text())
+        curve, lab = cell["curve"], cell["labels"]
+        returns = curve["eval_return"]  # EvalCallback keeps the first model with the highest return
+        best_at = int(curve["frames"][max(range(len(returns)), key=lambda i: (returns[i], -i))])
+        rows.append((lab["task"], lab["method"], cell["config"]["seed"],
+                     f"| {lab['task']} | {lab['method']} | {cell['config']['seed']} | {best_at // 1000}k | "
+                     f"{_fmt_eval(cell['eval']['metrics'])} | {_fmt_eval(json.loads(path.read_text())['metrics'])} |"))
+    return "\n".join(lines + [r[-1] for r in sorted(rows)]) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--results", default="benchmarks/results")
@@ -126,8 +150,12 @@ def main() -> None:
                         help="instead: the table of the `embodied eval` JSONs in DIR (results/insertion_eval)")
     parser.add_argument("--over-seeds", action="store_true",
                         help="instead: one row per method, mean and 95 %% interval over its seeds")
+    parser.add_argument("--best-vs-last", default=None, metavar="DIR",
+                        help="instead: the grid's best models beside the last-model evaluations in DIR")
     args = parser.parse_args()
-    if args.evals:
+    if args.best_vs_last:
+        table = best_vs_last_table("results/insertion", args.best_vs_last)
+    elif args.evals:
         table = eval_table(args.evals)
     elif args.over_seeds:
         table = seed_table(args.results, args.at_minutes or 20.0)
