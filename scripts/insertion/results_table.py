@@ -127,7 +127,7 @@ def best_vs_last_table(sweep: str | Path = "results/insertion", last: str | Path
     """Markdown table: each grid cell's best model (the best of rl_zoo3's in-training evaluations) beside
     its last model, both evaluated on the cell's own episodes (one row per ``<last>/<cell_id>.json``)."""
     lines = ["| task | method | seed | best model from (steps) | best model: success / return / Q "
-             "| last model (100k): success / return / Q |",
+             "| last model (end of the budget): success / return / Q |",
              "| --- | --- | --- | --- | --- | --- |"]
     rows = []
     for path in sorted(Path(last).glob("*.json")):
