@@ -133,8 +133,8 @@ def best_vs_last_table(sweep: str | Path = "results/insertion", last: str | Path
     for path in sorted(Path(last).glob("*.json")):
         cell = json.loads((Path(sweep) / "cells" / path.name).read_text())
         curve, lab = cell["curve"], cell["labels"]
-        returns = curve["eval_return"]  # EvalCallback keeps the first model with the highest return
-        best_at = int(curve["frames"][max(range(len(returns)), key=lambda i: (returns[i], -i))])
+        # EvalCallback keeps the first model with the highest return, as argmax picks the first maximum
+        best_at = int(curve["frames"][int(np.argmax(curve["eval_return"]))])
         rows.append((lab["task"], lab["method"], cell["config"]["seed"],
                      f"| {lab['task']} | {lab['method']} | {cell['config']['seed']} | {best_at // 1000}k | "
                      f"{_fmt_eval(cell['eval']['metrics'])} | {_fmt_eval(json.loads(path.read_text())['metrics'])} |"))
@@ -154,7 +154,7 @@ def main() -> None:
                         help="instead: the grid's best models beside the last-model evaluations in DIR")
     args = parser.parse_args()
     if args.best_vs_last:
-        table = best_vs_last_table("results/insertion", args.best_vs_last)
+        table = best_vs_last_table(last=args.best_vs_last)
     elif args.evals:
         table = eval_table(args.evals)
     elif args.over_seeds:
