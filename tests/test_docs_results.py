@@ -131,3 +131,7 @@ def test_best_vs_last_table_equals_the_cell_and_eval_json():
     expected = results_table.best_vs_last_table(ROOT / "results" / "insertion", ROOT / "results" / "insertion_last")
     assert table.read_text() == expected
     assert expected.count("\n") == 2 + len(list((ROOT / "results" / "insertion_last").glob("*.json")))
+
+
+def test_whole_numbers_in_tables_never_read_minus_zero():
+    assert [results_table._whole(x) for x in (-0.15, -0.5, 0.4, -0.6, 129.5, -14.4)] == ["0", "0", "0", "-1", "130", "-14"]

@@ -25,6 +25,11 @@ from embodied_algos.evaluation import confidence_interval
 _SEED_TAG = re.compile(r"_seed\d+$")
 
 
+def _whole(x: float) -> str:
+    """``x`` rounded to a whole number, without the "-0" that ``f"{-0.15:.0f}"`` prints."""
+    return "0" if round(x) == 0 else f"{x:.0f}"
+
+
 def _fmt_point(p: dict | None) -> str:
     if p is None:
         return "—"
@@ -120,7 +125,7 @@ def eval_table(results: str | Path = "results/insertion_eval") -> str:
 
 
 def _fmt_eval(m: dict) -> str:
-    return f"{100 * m['success']['mean']:.0f} % / {m['return']['mean']:.0f} / {m['mean_q']['mean']:.0f}"
+    return f"{100 * m['success']['mean']:.0f} % / {_whole(m['return']['mean'])} / {_whole(m['mean_q']['mean'])}"
 
 
 def best_vs_last_table(sweep: str | Path = "results/insertion", last: str | Path = "results/insertion_last") -> str:
