@@ -34,7 +34,7 @@ def _fmt_point(p: dict | None) -> str:
     if p is None:
         return "—"
     lo, hi = p["success_wilson95"]
-    return (f"{100 * p['success']:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] / {p['return']:.0f} / {p['mean_q']:.0f} "
+    return (f"{100 * p['success']:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] / {_whole(p['return'])} / {_whole(p['mean_q'])} "
             f"({p['steps'] // 1000}k steps, {p['train_minutes']:.0f} min)")
 
 
@@ -120,7 +120,7 @@ def eval_table(results: str | Path = "results/insertion_eval") -> str:
         s = m["success"]
         lines.append(f"| {env} | {label} | {d['n_episodes']} ({d['seed']}-{d['seed'] + d['n_episodes'] - 1}) | "
                      f"{100 * s['mean']:.1f} % [{100 * s['wilson95_low']:.1f}, {100 * s['wilson95_high']:.1f}] | "
-                     f"{m['return']['mean']:.0f} | {m['mean_q']['mean']:.0f} | {m['peak_force']['mean']:.0f} N |")
+                     f"{_whole(m['return']['mean'])} | {_whole(m['mean_q']['mean'])} | {m['peak_force']['mean']:.0f} N |")
     return "\n".join(lines) + "\n"
 
 
