@@ -239,7 +239,11 @@ def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
             if pj:
                 ax.plot(pj, [float(pos[xs[j]]["paper"][m["name"]]) for j in pj], color=color, ls="--",
                         marker="x", alpha=0.7, label=f"{label} (paper)")  # fmt: skip
-        ax.set_xticks(range(len(xs)), xs)
+        # Tilt the tick labels when two neighbours would overlap (about 0.085 in a character at the
+        # default font, against the spacing of the ticks): long method names do, D_target values not.
+        spacing = (fig.get_figwidth() - 1.0) / max(len(xs), 1)
+        tilted = any((len(str(a)) + len(str(b))) / 2 * 0.085 > spacing for a, b in zip(xs, xs[1:]))
+        ax.set_xticks(range(len(xs)), xs, rotation=20 if tilted else 0, ha="right" if tilted else "center")
         ax.set_xlabel(x_axis or "")
         ax.set_ylabel(m["label"])
         ax.set_title(f"{summary['name']}: {m['label']} (mean ± 95% CI over seeds)", fontsize=9)
