@@ -95,6 +95,24 @@ def test_report_targets_name_a_curve_and_a_cell_key():
     assert config_value(config, "env") is None and config_value(config, None) is None  # not a number
 
 
+def test_metric_bounds_are_checked_and_cut_the_plotted_interval():
+    from embodied_algos.sweep.report import _scaled_bounds, clipped_interval
+
+    metric = "{name: cumulative_reward_mean, label: reward}"
+    bounded = _parse(TINY.replace(metric, "{name: cumulative_reward_mean, label: reward, bounds: [null, 0]}"))
+    assert bounded.report["metrics"][1]["bounds"] == [None, 0.0]
+    for bad in ("[1, 0]", "[0]", "[a, 1]", "[true, 1]"):
+        with pytest.raises(SweepConfigError, match=r"report.metrics\[cumulative_reward_mean\]: bounds must be"):
+            _parse(TINY.replace(metric, f"{{name: cumulative_reward_mean, bounds: {bad}}}"))
+    # success rates default to [0, 1], shown in % after the scale
+    success = _scaled_bounds({"name": "success_rate", "scale": 100.0})
+    assert success == [0.0, 100.0]
+    wide = {"mean": 59.2, "ci95_low": -7.9, "ci95_high": 126.3}
+    assert clipped_interval(wide, success) == (0.0, 100.0)
+    assert clipped_interval(wide, _scaled_bounds({"name": "return"})) == (-7.9, 126.3)  # no default range
+    assert _scaled_bounds({"name": "x", "bounds": [0, 1], "scale": -1.0}) == [-1.0, 0.0]
+
+
 def test_only_selects_cells_by_label_and_seed_and_names_bad_filters():
     cfg = _parse(TINY)
     cells = expand(cfg)

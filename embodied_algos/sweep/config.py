@@ -74,7 +74,7 @@ EVAL_KEYS = ("n_episodes", "seed", "model", "stochastic", "env_kwargs")
 AXIS_KEYS = ("param", "values", "variants")
 PAPER_KEYS = ("source", "note", "entries")
 REPORT_KEYS = ("metrics", "curves", "targets", "pivot", "x")
-METRIC_KEYS = ("name", "label", "scale")
+METRIC_KEYS = ("name", "label", "scale", "bounds")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -246,13 +246,23 @@ def _check_cell(cell: dict[str, Any], where: str) -> None:
     cell.setdefault("conf_file", None)
 
 
+def _check_bounds(where: str, bounds: Any) -> list[float | None]:
+    """``[low, high]`` in the eval JSON's units (before ``scale``); either end may be null (open)."""
+    ok = isinstance(bounds, list) and len(bounds) == 2 and all(
+        b is None or (isinstance(b, int | float) and not isinstance(b, bool)) for b in bounds)
+    if not ok or (None not in bounds and bounds[0] >= bounds[1]):
+        raise SweepConfigError(f"{where}: bounds must be [low, high] with low < high (null for an open end), "
+                               f"got {bounds!r}")
+    return [None if b is None else float(b) for b in bounds]
+
+
 def _check_report(report: dict[str, Any], axes: list[str]) -> dict[str, Any]:
     _unknown("report", report, REPORT_KEYS)
     out: dict[str, Any] = {}
     if "metrics" in report:
         metrics = report["metrics"]
         if not isinstance(metrics, list) or not metrics:
-            raise SweepConfigError("report.metrics must be a non-empty list of names or {name, label, scale}")
+            raise SweepConfigError("report.metrics must be a non-empty list of names or {name, label, scale, bounds}")
         out["metrics"] = []
         for m in metrics:
             m = {"name": m} if isinstance(m, str) else _mapping("report.metrics[]", m)
@@ -262,7 +272,10 @@ def _check_report(report: dict[str, Any], axes: list[str]) -> dict[str, Any]:
             scale = m.get("scale", 1.0)
             if isinstance(scale, bool) or not isinstance(scale, int | float):
                 raise SweepConfigError(f"report.metrics[{m['name']}]: scale must be a number, got {scale!r}")
-            out["metrics"].append({"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(scale)})
+            entry = {"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(scale)}
+            if "bounds" in m:
+                entry["bounds"] = _check_bounds(f"report.metrics[{m['name']}]", m["bounds"])
+            out["metrics"].append(entry)
     if "curves" in report:
         curves = report["curves"]
         if not isinstance(curves, list) or not all(isinstance(c, str) for c in curves):

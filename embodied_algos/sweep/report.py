@@ -36,6 +36,13 @@ DEFAULT_METRICS = {
                   {"name": "return", "label": "return", "scale": 1.0},
                   {"name": "mean_q", "label": "Q", "scale": 1.0}],
 }  # fmt: skip
+#: the range a metric's values can take (eval JSON units, before ``scale``; None = open), used to
+#: clip the plotted intervals when ``report.metrics[].bounds`` is not given: a success rate's
+#: Student-t interval over a few seeds easily runs past 0 or 100 %
+DEFAULT_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "success_rate": (0.0, 1.0), "success": (0.0, 1.0), "collisions": (0.0, None),
+    "collisions_obstacle": (0.0, None), "peak_force": (0.0, None),
+}
 DEFAULT_CURVES = {"deck": ["success_rate", "reward", "collisions", "D_current", "lambda"],
                   "insertion": ["eval_return", "eval_success"]}
 
@@ -66,6 +73,24 @@ def cell_metric(record: dict[str, Any], name: str) -> float:
     return float(m["mean"]) if m is not None and m.get("mean") is not None else math.nan
 
 
+def _scaled_bounds(metric: dict[str, Any]) -> list[float | None]:
+    """The metric's ``[low, high]`` in displayed units (after ``scale``), from the config or the defaults."""
+    bounds = metric.get("bounds", DEFAULT_BOUNDS.get(metric["name"], (None, None)))
+    scale = float(metric.get("scale", 1.0))
+    ends = [None if b is None else float(b) * scale for b in bounds]
+    return sorted(ends) if None not in ends else ends  # a negative scale swaps the ends
+
+
+def clipped_interval(stat: dict[str, float], bounds: list[float | None]) -> tuple[float, float]:
+    """The 95 % interval ``(low, high)`` of ``stat``, cut to the metric's ``bounds``."""
+    low, high = stat["ci95_low"], stat["ci95_high"]
+    if bounds[0] is not None:
+        low = max(low, bounds[0])
+    if bounds[1] is not None:
+        high = min(high, bounds[1])
+    return low, high
+
+
 def summarize(sweep_dir: str | Path) -> dict[str, Any]:
     """Every group's per-seed values and mean/CI per metric (scaled), with the paper's numbers."""
     manifest, records = load_results(sweep_dir)
@@ -73,8 +98,8 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
     report_conf = conf.get("report") or {}
     family = _family(records)
     metrics = [m if isinstance(m, dict) else {"name": m} for m in report_conf.get("metrics", DEFAULT_METRICS[family])]
-    metrics = [{"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(m.get("scale", 1.0))}
-               for m in metrics]  # fmt: skip
+    metrics = [{"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(m.get("scale", 1.0)),
+                "bounds": _scaled_bounds(m)} for m in metrics]  # fmt: skip
     axes: dict[str, list[str]] = manifest.get("axes", {})
     paper = {tuple(str(e[a]) for a in axes): e for e in (conf.get("paper") or {}).get("entries", [])}
     groups: dict[str, dict[str, Any]] = {}
@@ -213,7 +238,7 @@ def _line_groups(summary: dict[str, Any], x_axis: str | None) -> tuple[list[str]
 
 
 def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
-    """``<metric>.png``: mean ± 95 % CI vs the x axis, ours solid, the paper's dashed."""
+    """``<metric>.png``: mean ± 95 % CI (cut to the metric's bounds) vs the x axis, ours solid, the paper's dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -233,7 +258,8 @@ def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
             if idx:
                 st = [pos[xs[j]]["stats"][m["name"]] for j in idx]
                 mean = np.array([s["mean"] for s in st])
-                err = np.array([(s["ci95_high"] - s["ci95_low"]) / 2 for s in st])
+                ends = np.array([clipped_interval(s, m["bounds"]) for s in st])  # (n, 2): low, high
+                err = np.vstack([mean - ends[:, 0], ends[:, 1] - mean])
                 ax.errorbar(idx, mean, yerr=err, color=color, marker="o", capsize=3, label=label)
             pj = [j for j, x in enumerate(xs) if x in pos and m["name"] in pos[x]["paper"]]
             if pj:
@@ -246,7 +272,8 @@ def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
         ax.set_xticks(range(len(xs)), xs, rotation=20 if tilted else 0, ha="right" if tilted else "center")
         ax.set_xlabel(x_axis or "")
         ax.set_ylabel(m["label"])
-        ax.set_title(f"{summary['name']}: {m['label']} (mean ± 95% CI over seeds)", fontsize=9)
+        cut = ", cut to the metric's range" if any(b is not None for b in m["bounds"]) else ""
+        ax.set_title(f"{summary['name']}: {m['label']} (mean ± 95% CI over seeds{cut})", fontsize=9)
         ax.grid(alpha=0.3)
         if len(lines) > 1 or any(g["paper"] for g in summary["groups"]):
             ax.legend(fontsize=7, ncol=2)
@@ -350,7 +377,7 @@ def render_markdown(summary: dict[str, Any], plots: list[Path]) -> str:
               *_budget_lines(summary),
               f"- Cells: {summary['n_cells']} — {n_ok} ok, {len(summary['failed'])} failed, {n_pending} not run",
               "- Entries: mean ± half-width of the 95 % Student-t confidence interval over seeds; "
-              "n = seeds that finished"]  # fmt: skip
+              "n = seeds that finished. The plots cut the interval to the metric's range (e.g. success to [0, 100] %)"]  # fmt: skip
     if summary["paper_source"]:
         lines.append(f"- Paper's numbers: {summary['paper_source']}" + (f" — {summary['paper_note']}" if summary["paper_note"] else ""))
     lines += ["", "## Results", "", *group_table(summary)]
