@@ -111,6 +111,7 @@ def test_metric_bounds_are_checked_and_cut_the_plotted_interval():
     assert clipped_interval(wide, success) == (0.0, 100.0)
     assert clipped_interval(wide, _scaled_bounds({"name": "return"})) == (-7.9, 126.3)  # no default range
     assert _scaled_bounds({"name": "x", "bounds": [0, 1], "scale": -1.0}) == [-1.0, 0.0]
+    assert _scaled_bounds({"name": "collisions", "scale": -1.0}) == [None, 0.0]  # an open end swaps too
 
 
 def test_only_selects_cells_by_label_and_seed_and_names_bad_filters():

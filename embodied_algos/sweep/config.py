@@ -141,6 +141,11 @@ def _mapping(where: str, value: Any) -> dict[str, Any]:
     return dict(value)
 
 
+def _is_number(value: Any) -> bool:
+    """An int or float from YAML, not a bool (``True`` is an ``int`` to Python)."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def _positive_int(where: str, value: Any) -> int:
     if isinstance(value, float) and value.is_integer():
         value = int(value)  # 5.0e5 in YAML
@@ -248,8 +253,7 @@ def _check_cell(cell: dict[str, Any], where: str) -> None:
 
 def _check_bounds(where: str, bounds: Any) -> list[float | None]:
     """``[low, high]`` in the eval JSON's units (before ``scale``); either end may be null (open)."""
-    ok = isinstance(bounds, list) and len(bounds) == 2 and all(
-        b is None or (isinstance(b, int | float) and not isinstance(b, bool)) for b in bounds)
+    ok = isinstance(bounds, list) and len(bounds) == 2 and all(b is None or _is_number(b) for b in bounds)
     if not ok or (None not in bounds and bounds[0] >= bounds[1]):
         raise SweepConfigError(f"{where}: bounds must be [low, high] with low < high (null for an open end), "
                                f"got {bounds!r}")
@@ -270,7 +274,7 @@ def _check_report(report: dict[str, Any], axes: list[str]) -> dict[str, Any]:
             if not isinstance(m.get("name"), str):
                 raise SweepConfigError(f"report.metrics[]: 'name' must be a string, got {m.get('name')!r}")
             scale = m.get("scale", 1.0)
-            if isinstance(scale, bool) or not isinstance(scale, int | float):
+            if not _is_number(scale):
                 raise SweepConfigError(f"report.metrics[{m['name']}]: scale must be a number, got {scale!r}")
             entry = {"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(scale)}
             if "bounds" in m:
@@ -332,7 +336,7 @@ def _check_paper(paper: dict[str, Any], axes: dict[str, dict[str, Any]], report:
                 continue
             if metric_names and k not in metric_names:
                 raise SweepConfigError(f"paper.entries[{i}]: unknown metric {k!r}; allowed: {metric_names}")
-            if isinstance(v, bool) or not isinstance(v, int | float):
+            if not _is_number(v):
                 raise SweepConfigError(f"paper.entries[{i}]: {k} must be a number, got {v!r}")
     return {"source": str(paper.get("source", "")), "note": str(paper.get("note", "")), "entries": entries}
 
@@ -362,7 +366,7 @@ def parse_sweep(data: Any, text: str = "", path: str = "") -> SweepConfig:
     if not isinstance(fresh, bool):
         raise SweepConfigError(f"fresh_worker must be true or false, got {fresh!r}")
     cpus = data.get("cpus_per_cell", 1)
-    if isinstance(cpus, bool) or not isinstance(cpus, int | float) or cpus <= 0:
+    if not _is_number(cpus) or cpus <= 0:
         raise SweepConfigError(f"cpus_per_cell must be a positive number, got {cpus!r}")
     desc = data.get("description", "")
     cfg = SweepConfig(name=name, base=base, seeds=list(seeds), axes=axes, description=str(desc or ""),

@@ -78,7 +78,7 @@ def _scaled_bounds(metric: dict[str, Any]) -> list[float | None]:
     bounds = metric.get("bounds", DEFAULT_BOUNDS.get(metric["name"], (None, None)))
     scale = float(metric.get("scale", 1.0))
     ends = [None if b is None else float(b) * scale for b in bounds]
-    return sorted(ends) if None not in ends else ends  # a negative scale swaps the ends
+    return ends[::-1] if scale < 0 else ends  # a negative scale swaps the ends (open ones too)
 
 
 def clipped_interval(stat: dict[str, float], bounds: list[float | None]) -> tuple[float, float]:
