@@ -1,6 +1,6 @@
 # The large-deck grid of deck_large.yml at the reduced budget of the small-deck tables: 120k
 # training frames a cell (measured on one core of a 2-core machine: ~25-33 min an N = 16 cell,
-# ~66-68 min an N = 32 cell, ~2 h an N = 64 cell). Run it in parts; --resume skips the cells done:
+# ~55-68 min an N = 32 cell, ~2 h an N = 64 cell). Run it in parts; --resume skips the cells done:
 #   embodied sweep --conf-file experiments/deck_large_quick.yml --max-concurrent 1 --resume \
 #       --only N=16 --only D_target=unconstrained,2 --only seed=0
 #   embodied report results/deck_large_quick
