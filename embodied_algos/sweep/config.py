@@ -141,15 +141,20 @@ def _mapping(where: str, value: Any) -> dict[str, Any]:
     return dict(value)
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
     """An int or float from YAML, not a bool (``True`` is an ``int`` to Python)."""
     return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def is_int(value: Any) -> bool:
+    """An int from YAML, not a bool."""
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _positive_int(where: str, value: Any) -> int:
     if isinstance(value, float) and value.is_integer():
         value = int(value)  # 5.0e5 in YAML
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+    if not is_int(value) or value < 1:
         raise SweepConfigError(f"{where} must be a positive integer, got {value!r}")
     return value
 
@@ -229,7 +234,7 @@ def _check_cell(cell: dict[str, Any], where: str) -> None:
     _unknown(f"{where}: eval", cell["eval"], EVAL_KEYS)
     ev = cell["eval"]
     ev["n_episodes"] = _positive_int(f"{where}: eval.n_episodes", ev.get("n_episodes", 20))
-    if isinstance(ev.get("seed", 10_000), bool) or not isinstance(ev.get("seed", 10_000), int):
+    if not is_int(ev.get("seed", 10_000)):
         raise SweepConfigError(f"{where}: eval.seed must be an integer, got {ev['seed']!r}")
     ev.setdefault("seed", 10_000)
     if ev.get("model", "best") not in ("best", "last"):
@@ -253,7 +258,7 @@ def _check_cell(cell: dict[str, Any], where: str) -> None:
 
 def _check_bounds(where: str, bounds: Any) -> list[float | None]:
     """``[low, high]`` in the eval JSON's units (before ``scale``); either end may be null (open)."""
-    ok = isinstance(bounds, list) and len(bounds) == 2 and all(b is None or _is_number(b) for b in bounds)
+    ok = isinstance(bounds, list) and len(bounds) == 2 and all(b is None or is_number(b) for b in bounds)
     if not ok or (None not in bounds and bounds[0] >= bounds[1]):
         raise SweepConfigError(f"{where}: bounds must be [low, high] with low < high (null for an open end), "
                                f"got {bounds!r}")
@@ -274,7 +279,7 @@ def _check_report(report: dict[str, Any], axes: list[str]) -> dict[str, Any]:
             if not isinstance(m.get("name"), str):
                 raise SweepConfigError(f"report.metrics[]: 'name' must be a string, got {m.get('name')!r}")
             scale = m.get("scale", 1.0)
-            if not _is_number(scale):
+            if not is_number(scale):
                 raise SweepConfigError(f"report.metrics[{m['name']}]: scale must be a number, got {scale!r}")
             entry = {"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(scale)}
             if "bounds" in m:
@@ -336,7 +341,7 @@ def _check_paper(paper: dict[str, Any], axes: dict[str, dict[str, Any]], report:
                 continue
             if metric_names and k not in metric_names:
                 raise SweepConfigError(f"paper.entries[{i}]: unknown metric {k!r}; allowed: {metric_names}")
-            if not _is_number(v):
+            if not is_number(v):
                 raise SweepConfigError(f"paper.entries[{i}]: {k} must be a number, got {v!r}")
     return {"source": str(paper.get("source", "")), "note": str(paper.get("note", "")), "entries": entries}
 
@@ -353,7 +358,7 @@ def parse_sweep(data: Any, text: str = "", path: str = "") -> SweepConfig:
         raise SweepConfigError(f"name must be a folder-safe string ([A-Za-z0-9_.-]), got {name!r}")
     seeds = data.get("seeds")
     if (not isinstance(seeds, list) or not seeds
-            or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)):  # fmt: skip
+            or not all(is_int(s) for s in seeds)):  # fmt: skip
         raise SweepConfigError(f"seeds must be a non-empty list of integers, got {seeds!r}")
     if len(set(seeds)) != len(seeds):
         raise SweepConfigError(f"seeds has duplicates: {seeds}")
@@ -366,7 +371,7 @@ def parse_sweep(data: Any, text: str = "", path: str = "") -> SweepConfig:
     if not isinstance(fresh, bool):
         raise SweepConfigError(f"fresh_worker must be true or false, got {fresh!r}")
     cpus = data.get("cpus_per_cell", 1)
-    if not _is_number(cpus) or cpus <= 0:
+    if not is_number(cpus) or cpus <= 0:
         raise SweepConfigError(f"cpus_per_cell must be a positive number, got {cpus!r}")
     desc = data.get("description", "")
     cfg = SweepConfig(name=name, base=base, seeds=list(seeds), axes=axes, description=str(desc or ""),

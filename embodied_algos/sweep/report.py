@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from embodied_algos.evaluation import confidence_interval
+from embodied_algos.sweep.config import is_number
 from embodied_algos.sweep.runner import load_cell_result
 
 #: metrics shown when the sweep's ``report.metrics`` is not given, by eval JSON family
@@ -316,7 +317,7 @@ def config_value(config: dict[str, Any], dotted: str | None) -> float | None:
         if not isinstance(value, dict) or part not in value:
             return None
         value = value[part]
-    return None if isinstance(value, bool) or not isinstance(value, int | float) else float(value)
+    return float(value) if is_number(value) else None
 
 
 def plot_curves(summary: dict[str, Any], sweep_dir: Path) -> list[Path]:
