@@ -75,6 +75,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from embodied_envs.deck.torchrl_env import GROUP
 from embodied_envs.integrations.benchmarl import DeckSwarmTask
+from embodied_envs.typechecks import is_int, is_number
 
 #: The baselines ``embodied train --algo`` accepts besides ``edpf_bdr``.
 BASELINE_ALGOS = ("mappo", "qmix", "ippo")
@@ -166,9 +167,9 @@ def _coerce(key: str, value: Any, current: Any) -> Any:
     if isinstance(current, bool):
         ok = isinstance(value, bool)
     elif isinstance(current, int):
-        ok = isinstance(value, int) and not isinstance(value, bool)
+        ok = is_int(value)
     elif isinstance(current, float):
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        ok = is_number(value)
         value = float(value) if ok else value
     elif isinstance(current, list | tuple):
         ok = isinstance(value, list | tuple)
@@ -321,7 +322,7 @@ def train_baseline(
         DeckConfigError: for a bad deck kwarg.
     """
     algo = _check_algo(algo)
-    if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, int) or n_timesteps < 1:
+    if not is_int(n_timesteps) or n_timesteps < 1:
         raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
     algo_cfg, exp_cfg = build_configs(algo, hyperparams)
     task = DeckSwarmTask.SMALL.get_task(config=dict(env_kwargs or {}))

@@ -23,6 +23,8 @@ from typing import Any
 
 import yaml
 
+from embodied_envs.typechecks import is_int, is_number
+
 DIVERSITY_MODES = ("target", "unconstrained")
 
 
@@ -75,26 +77,26 @@ class EDPFConfig:
                 "critic_hidden", "checkpoint_every")  # fmt: skip
         for k in ints:
             v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            if not is_int(v) or v < 1:
                 raise ConfigError(f"{k} must be a positive integer, got {v!r}")
         for k in ("gamma", "gae_lambda"):
-            if not 0.0 <= getattr(self, k) <= 1.0:
-                raise ConfigError(f"{k} must be in [0, 1], got {getattr(self, k)}")
+            if not is_number(getattr(self, k)) or not 0.0 <= getattr(self, k) <= 1.0:
+                raise ConfigError(f"{k} must be a number in [0, 1], got {getattr(self, k)!r}")
         positive = ("clip_epsilon", "learning_rate", "max_grad_norm", "eps", "lambda_max")
         for k in positive:
-            if not isinstance(getattr(self, k), int | float) or getattr(self, k) <= 0:
+            if not is_number(getattr(self, k)) or getattr(self, k) <= 0:
                 raise ConfigError(f"{k} must be a positive number, got {getattr(self, k)!r}")
         for k in ("beta_p", "beta_v", "beta_i", "beta_e", "beta_d", "D_target"):
-            if not isinstance(getattr(self, k), int | float) or getattr(self, k) < 0:
+            if not is_number(getattr(self, k)) or getattr(self, k) < 0:
                 raise ConfigError(f"{k} must be a number >= 0, got {getattr(self, k)!r}")
-        if not 0.0 < self.tau <= 1.0:
-            raise ConfigError(f"tau must be in (0, 1], got {self.tau}")
+        if not is_number(self.tau) or not 0.0 < self.tau <= 1.0:
+            raise ConfigError(f"tau must be a number in (0, 1], got {self.tau!r}")
         if self.diversity_control not in DIVERSITY_MODES:
             raise ConfigError(
                 f"diversity_control={self.diversity_control!r}; allowed: {', '.join(DIVERSITY_MODES)}"
             )
         if self.torch_threads is not None and (
-            isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 1
+            not is_int(self.torch_threads) or self.torch_threads < 1
         ):
             raise ConfigError(f"torch_threads must be a positive integer or null, got {self.torch_threads!r}")
         if not isinstance(self.normalize_advantage, bool):

@@ -31,6 +31,8 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from embodied_envs.typechecks import is_int
+
 __all__ = ["FrameStackReplayBuffer", "buffer_nbytes"]
 
 _RESAMPLE_ROUNDS = 16
@@ -61,8 +63,7 @@ def _check_frame_space(observation_space: spaces.Space, frame_key: str, stack_ax
         raise ValueError(f"observation_space[{frame_key!r}] must be a uint8 Box (a stack of "
                          f"frames), got {space}")
     ndim = len(space.shape)
-    if isinstance(stack_axis, bool) or not isinstance(stack_axis, (int, np.integer)) \
-            or not -ndim <= stack_axis < ndim:
+    if not is_int(stack_axis, allow_numpy=True) or not -ndim <= stack_axis < ndim:
         raise ValueError(f"stack_axis={stack_axis!r} is not valid for {frame_key!r} of shape "
                          f"{space.shape}; allowed: an integer in [{-ndim}, {ndim - 1}]")
     return int(stack_axis) % ndim
@@ -133,8 +134,7 @@ class FrameStackReplayBuffer(DictReplayBuffer):
         minimum = self.max_reuse_age + 2 * T * n + 1
         if frame_capacity is None:
             frame_capacity = math.ceil(1.1 * self.buffer_size * n) + 8 * T * n
-        if isinstance(frame_capacity, bool) or not isinstance(frame_capacity, (int, np.integer)) \
-                or frame_capacity < minimum:
+        if not is_int(frame_capacity, allow_numpy=True) or frame_capacity < minimum:
             raise ValueError(f"frame_capacity={frame_capacity!r} is too small; allowed: an "
                              f"integer >= {minimum} (6 * stack length * n_envs + 1), or None")
         self.frame_capacity = int(frame_capacity)

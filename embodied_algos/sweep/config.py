@@ -60,6 +60,7 @@ import yaml
 from embodied_algos import DECK_ALGOS
 from embodied_algos.edpf_bdr.config import ConfigError
 from embodied_envs.registration import DECK_ENV_ID
+from embodied_envs.typechecks import is_int, is_number
 
 #: the algorithm that needs no training: ``embodied eval --algo planner``
 PLANNER = "planner"
@@ -139,16 +140,6 @@ def _mapping(where: str, value: Any) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise SweepConfigError(f"{where} must be a mapping, got {value!r}")
     return dict(value)
-
-
-def is_number(value: Any) -> bool:
-    """An int or float from YAML, not a bool (``True`` is an ``int`` to Python)."""
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def is_int(value: Any) -> bool:
-    """An int from YAML, not a bool."""
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _positive_int(where: str, value: Any) -> int:

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from embodied_algos.evaluation import confidence_interval
-from embodied_algos.sweep.config import is_number
 from embodied_algos.sweep.runner import load_cell_result
+from embodied_envs.typechecks import is_number
 
 #: metrics shown when the sweep's ``report.metrics`` is not given, by eval JSON family
 DEFAULT_METRICS = {

@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from embodied_envs.typechecks import is_finite_number, is_int
+
 DISTURBANCES = ("none", "sway", "obstacles")
 
 
@@ -181,7 +183,7 @@ class DeckConfig:
 
 
 def _check_int(name: str, value: Any, lo: int, hi: int | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if not is_int(value):
         raise DeckConfigError(f"{name} must be an integer, got {value!r}")
     if value < lo or (hi is not None and value > hi):
         bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
@@ -189,7 +191,7 @@ def _check_int(name: str, value: Any, lo: int, hi: int | None = None) -> None:
 
 
 def _check_number(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_finite_number(value):
         raise DeckConfigError(f"{name} must be a finite number, got {value!r}")
 
 
@@ -201,7 +203,7 @@ def _check_prob(name: str, value: Any) -> None:
 
 def _as_range(name: str, value: Any) -> tuple[int, int]:
     """Accept ``(lo, hi)`` (inclusive) or a single int meaning ``(v, v)``."""
-    if isinstance(value, int) and not isinstance(value, bool):
+    if is_int(value):
         value = (value, value)
     try:
         lo, hi = (int(v) for v in value)

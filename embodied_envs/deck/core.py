@@ -60,6 +60,7 @@ from embodied_envs.deck.rewards import (
     predict_paths,
 )
 from embodied_envs.deck.rng import deck_seeds, next_int, next_uniform
+from embodied_envs.typechecks import is_int
 
 # numba's OpenMP layer spin-waits: on a machine whose cores are busy with anything else (a
 # learner, a second env) the parallel step slowed ~40x in our measurements, while the workqueue
@@ -555,7 +556,7 @@ class DeckCore:
     """
 
     def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        if not is_int(num_envs) or num_envs < 1:
             raise DeckConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.cfg = DeckConfig.from_kwargs(**kwargs)
         self.layout: Layout = load_layout(self.cfg.layout)

@@ -50,6 +50,7 @@ from torchrl.envs import EnvBase
 from embodied_envs.deck.core import NUM_ACTIONS, DeckCore
 from embodied_envs.deck.observations import NUM_PROPRIO
 from embodied_envs.deck.rewards import NUM_EVENTS
+from embodied_envs.typechecks import is_int
 
 GROUP = "agents"
 
@@ -110,7 +111,7 @@ class DeckSwarmTorchEnv(EnvBase):
                 "flat_observation=False and structured_observation=False leave the agents "
                 "without an observation; enable at least one"
             )
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
+        if seed is not None and not is_int(seed, allow_numpy=True):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
         self.core = DeckCore(num_envs, num_agents=num_agents, **deck_kwargs)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
@@ -341,7 +342,7 @@ class DeckSwarmTorchEnv(EnvBase):
         """
         if mode != "rgb_array":
             raise ValueError(f"render mode {mode!r} is not supported; allowed: 'rgb_array'")
-        if isinstance(deck, bool) or not isinstance(deck, int) or not 0 <= deck < self.num_envs:
+        if not is_int(deck) or not 0 <= deck < self.num_envs:
             raise ValueError(f"deck must be an integer in [0, {self.num_envs}), got {deck!r}")
         from embodied_envs.deck.render import render_deck
 
