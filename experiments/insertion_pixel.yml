@@ -14,7 +14,7 @@ description: >-
 env: embodied_envs/RJ45Insertion-v0
 n_timesteps: 3000
 eval: {n_episodes: 50, seed: 10000, model: last}
-seeds: [0, 1, 2]    # seed 0 is the run made here; 1 and 2 complete the grid where time allows
+seeds: [0, 1, 2]    # all three run here (ResidualSAC seeds 1 and 2 on 2026-12-18)
 fresh_worker: true    # MuJoCo and rl_zoo3 keep process-wide state: one process per cell
 grid:
   method:
