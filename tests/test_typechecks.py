@@ -38,9 +38,10 @@ def test_is_number_and_is_finite_number(value, number, finite):
      ("n_epochs", True, "n_epochs must be a positive integer"),
      ("gamma", "0.99", "gamma must be a number in [0, 1]"),
      ("tau", None, "tau must be a number in (0, 1]"),
-     ("D_target", False, "D_target must be a number >= 0")],
+     ("D_target", False, "D_target must be a number >= 0"),
+     ("learning_rate", math.nan, "learning_rate must be a positive number")],
 )
-def test_edpf_config_names_the_key_for_bools_and_strings(key, value, message):
+def test_edpf_config_names_the_key_for_bools_strings_and_nan(key, value, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
         EDPFConfig.from_dict({key: value})
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from embodied_envs.typechecks import is_int, is_number
+from embodied_envs.typechecks import is_finite_number, is_int
 
 DIVERSITY_MODES = ("target", "unconstrained")
 
@@ -80,16 +80,16 @@ class EDPFConfig:
             if not is_int(v) or v < 1:
                 raise ConfigError(f"{k} must be a positive integer, got {v!r}")
         for k in ("gamma", "gae_lambda"):
-            if not is_number(getattr(self, k)) or not 0.0 <= getattr(self, k) <= 1.0:
+            if not is_finite_number(getattr(self, k)) or not 0.0 <= getattr(self, k) <= 1.0:
                 raise ConfigError(f"{k} must be a number in [0, 1], got {getattr(self, k)!r}")
         positive = ("clip_epsilon", "learning_rate", "max_grad_norm", "eps", "lambda_max")
         for k in positive:
-            if not is_number(getattr(self, k)) or getattr(self, k) <= 0:
+            if not is_finite_number(getattr(self, k)) or getattr(self, k) <= 0:
                 raise ConfigError(f"{k} must be a positive number, got {getattr(self, k)!r}")
         for k in ("beta_p", "beta_v", "beta_i", "beta_e", "beta_d", "D_target"):
-            if not is_number(getattr(self, k)) or getattr(self, k) < 0:
+            if not is_finite_number(getattr(self, k)) or getattr(self, k) < 0:
                 raise ConfigError(f"{k} must be a number >= 0, got {getattr(self, k)!r}")
-        if not is_number(self.tau) or not 0.0 < self.tau <= 1.0:
+        if not is_finite_number(self.tau) or not 0.0 < self.tau <= 1.0:
             raise ConfigError(f"tau must be a number in (0, 1], got {self.tau!r}")
         if self.diversity_control not in DIVERSITY_MODES:
             raise ConfigError(
