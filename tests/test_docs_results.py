@@ -105,9 +105,11 @@ SWEEPS = sorted((ROOT / "results").glob("*/sweep.json"))
 
 @pytest.mark.parametrize("manifest", SWEEPS, ids=[p.parent.name for p in SWEEPS])
 def test_sweep_tables_equal_their_cells(manifest):
-    from embodied_algos.sweep.report import summarize, tables_markdown
+    from embodied_algos.sweep.report import cells_markdown, summarize, tables_markdown
 
-    assert (manifest.parent / "tables.md").read_text() == tables_markdown(summarize(manifest.parent))
+    summary = summarize(manifest.parent)
+    assert (manifest.parent / "tables.md").read_text() == tables_markdown(summary)
+    assert (manifest.parent / "cells.md").read_text() == cells_markdown(summary)
 
 
 def test_deck_reference_table_equals_the_rollout_json():

@@ -299,6 +299,31 @@ def test_report_tables_match_the_json(swept):
     assert "# Sweep" not in tables and "![" not in tables
 
 
+def test_cells_table_lists_every_finished_cell_with_its_json_values(swept):
+    from embodied_algos.sweep.report import cells_markdown, summarize, write_report
+
+    _, sweep_dir, _ = swept
+    text = write_report(sweep_dir).read_text()
+    table = (sweep_dir / "cells.md").read_text()
+    assert table == cells_markdown(summarize(sweep_dir)) and all(line in text for line in table.splitlines())
+    head, _, *lines = table.splitlines()
+    names = [h.strip() for h in head.strip("|").split("|")]
+    assert names[:5] == ["cell", "D_target", "seed", "status", "train (min)"] and "D_current (training, last)" in names
+    rows = {r[0].strip("`"): dict(zip(names, r)) for r in ([p.strip() for p in line.strip("|").split("|")] for line in lines)}
+    cells = _cells(sweep_dir)
+    assert set(rows) == set(cells)  # 4 ok + 2 failed; a cell not run would have no row
+    for cell_id, rec in cells.items():
+        row = rows[cell_id]
+        assert row["seed"] == str(rec["config"]["seed"]) and row["status"] == rec["status"]
+        if rec["status"] == "failed":
+            assert row["success (%)"] == "–" and row["train (min)"] == "–"
+            continue
+        assert row["success (%)"] == f"{rec['eval']['metrics']['success_rate']['mean'] * 100:.2f}"
+        assert row["train (min)"] == f"{rec['timings']['train_s'] / 60:.1f}"
+        d_current = [v for v in rec["curve"]["D_current"] if v == v][-1]  # the last non-NaN value
+        assert row["D_current (training, last)"] == f"{d_current:.2f}"
+
+
 def test_resume_skips_finished_cells_and_reruns_a_deleted_one(swept):
     from embodied_algos.sweep.runner import run_sweep
 

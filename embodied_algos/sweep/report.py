@@ -8,6 +8,8 @@ numbers (the sweep's ``paper:`` block) stand beside ours. Writes::
     results/<sweep>/report.md        tables, plots, failed cells, the commands that made them
     results/<sweep>/summary.json     every number in the tables (what the docs quote)
     results/<sweep>/tables.md        the tables alone, for the docs to embed
+    results/<sweep>/cells.md         one row per finished cell: its seed, training time, eval
+                                     values and the last value of each training curve
     results/<sweep>/<metric>.png     metric vs the x axis, one line per other-axis combination
     results/<sweep>/curve_<col>.png  training curves (progress.csv columns), mean over seeds; dashed:
                                      each group's config value named by report.targets
@@ -103,8 +105,10 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
                 "bounds": _scaled_bounds(m)} for m in metrics]  # fmt: skip
     axes: dict[str, list[str]] = manifest.get("axes", {})
     paper = {tuple(str(e[a]) for a in axes): e for e in (conf.get("paper") or {}).get("entries", [])}
+    curve_cols = report_conf.get("curves", DEFAULT_CURVES[family])
     groups: dict[str, dict[str, Any]] = {}
     failed = []
+    cells = []
     for cell, rec in zip(manifest["cells"], records):
         g = groups.get(cell["group_id"])
         if g is None:
@@ -118,6 +122,8 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
             }  # fmt: skip
         g["cells"].append(cell["cell_id"])
         status = rec.get("status") if rec else None
+        if status in ("ok", "failed"):
+            cells.append(_cell_entry(cell, rec, metrics, curve_cols))
         if status == "ok":
             g["n_ok"] += 1
             g["seeds"].append(cell["config"]["seed"])
@@ -136,8 +142,27 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
             "git_commit": manifest.get("git_commit"), "axes": axes, "metrics": metrics, "family": family,
             "paper_source": (conf.get("paper") or {}).get("source", ""),
             "paper_note": (conf.get("paper") or {}).get("note", ""),
-            "groups": list(groups.values()), "failed": failed, "report": report_conf,
+            "groups": list(groups.values()), "failed": failed, "cells": cells, "report": report_conf,
             "n_cells": len(records)}  # fmt: skip
+
+
+def _last_finite(values: list[Any]) -> float | None:
+    """The last finite number of a training curve (episode metrics are NaN where no episode ended)."""
+    for v in reversed(values):
+        if is_number(v) and math.isfinite(v):
+            return float(v)
+    return None
+
+
+def _cell_entry(cell: dict[str, Any], rec: dict[str, Any], metrics: list[dict[str, Any]],
+                curve_cols: list[str]) -> dict[str, Any]:
+    """One finished (ok or failed) cell's row of ``cells.md``: scaled eval values, last curve values."""
+    ok = rec.get("status") == "ok"
+    curve = rec.get("curve") or {}
+    return {"cell_id": cell["cell_id"], "labels": cell["labels"], "seed": cell["config"]["seed"],
+            "status": rec["status"], "train_s": (rec.get("timings") or {}).get("train_s"),
+            "metrics": {m["name"]: cell_metric(rec, m["name"]) * m["scale"] if ok else None for m in metrics},
+            "curve_last": {c: _last_finite(curve[c]) for c in curve_cols if c in curve}}  # fmt: skip
 
 
 def format_stat(stat: dict[str, float], digits: int = 2) -> str:
@@ -225,6 +250,33 @@ def pivot_tables(summary: dict[str, Any]) -> list[str]:
                     row.append(text)
                 out.append("| " + " | ".join(_esc(x) for x in row) + " |")
     return out
+
+
+def _fmt_value(value: float | None, digits: int = 2) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def cell_table(summary: dict[str, Any]) -> list[str]:
+    """One row per finished cell: axes, seed, status, training minutes, eval values, last curve values."""
+    axes = list(summary["axes"])
+    cols = [c for c in summary["report"].get("curves", DEFAULT_CURVES[summary["family"]])
+            if any(c in e["curve_last"] for e in summary["cells"])]  # fmt: skip
+    head = ["cell", *axes, "seed", "status", "train (min)", *(m["label"] for m in summary["metrics"]),
+            *(f"{c} (training, last)" for c in cols)]  # fmt: skip
+    rows = ["| " + " | ".join(_esc(h) for h in head) + " |", "|" + " --- |" * len(head)]
+    for e in summary["cells"]:
+        train_s = e["train_s"]
+        row = [f"`{e['cell_id']}`", *(e["labels"][a] for a in axes), str(e["seed"]), e["status"],
+               _fmt_value(train_s / 60.0 if is_number(train_s) else None, 1),
+               *(_fmt_value(e["metrics"][m["name"]]) for m in summary["metrics"]),
+               *(_fmt_value(e["curve_last"].get(c)) for c in cols)]  # fmt: skip
+        rows.append("| " + " | ".join(_esc(x) for x in row) + " |")
+    return rows
+
+
+def cells_markdown(summary: dict[str, Any]) -> str:
+    """The per-cell table alone (``cells.md``), in the sweep's cell order."""
+    return "\n".join(cell_table(summary)) + "\n"
 
 
 def _line_groups(summary: dict[str, Any], x_axis: str | None) -> tuple[list[str], dict[tuple, list[dict]]]:
@@ -388,6 +440,9 @@ def render_markdown(summary: dict[str, Any], plots: list[Path]) -> str:
     if plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{p.stem}]({p.name})" for p in plots]
+    if summary["cells"]:
+        lines += ["", "## Cells", "", "Every finished cell. Eval columns as above, one cell each; `(training, last)`: the last value of "
+                  "that progress.csv column (training rollouts, in its own units: success_rate is a fraction).", "", *cell_table(summary)]
     if summary["failed"]:
         lines += ["", "## Failed cells", "", "| cell | labels | seed | error |", "| --- | --- | --- | --- |"]
         for f in summary["failed"]:
@@ -405,12 +460,13 @@ def tables_markdown(summary: dict[str, Any]) -> str:
 
 
 def write_report(sweep_dir: str | Path) -> Path:
-    """Write ``report.md``, ``tables.md``, ``summary.json`` and the PNG plots into ``sweep_dir``; returns report.md."""
+    """Write ``report.md``, ``tables.md``, ``cells.md``, ``summary.json`` and the PNG plots into ``sweep_dir``; returns report.md."""
     sweep_dir = Path(sweep_dir)
     summary = summarize(sweep_dir)
     plots = plot_metrics(summary, sweep_dir) + plot_curves(summary, sweep_dir)
     (sweep_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     (sweep_dir / "tables.md").write_text(tables_markdown(summary))
+    (sweep_dir / "cells.md").write_text(cells_markdown(summary))
     out = sweep_dir / "report.md"
     out.write_text(render_markdown(summary, plots))
     return out
