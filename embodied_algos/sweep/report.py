@@ -441,8 +441,10 @@ def render_markdown(summary: dict[str, Any], plots: list[Path]) -> str:
         lines += ["", "## Plots", ""]
         lines += [f"![{p.stem}]({p.name})" for p in plots]
     if summary["cells"]:
-        lines += ["", "## Cells", "", "Every finished cell. Eval columns as above, one cell each; `(training, last)`: the last value of "
-                  "that progress.csv column (training rollouts, in its own units: success_rate is a fraction).", "", *cell_table(summary)]
+        lines += ["", "## Cells", "",
+                  "Every finished cell. The eval columns are as above, for the one cell; `(training, last)` is the last "
+                  "value of that progress.csv column, in the column's own units (a success column there is a fraction, not %).",
+                  "", *cell_table(summary)]  # fmt: skip
     if summary["failed"]:
         lines += ["", "## Failed cells", "", "| cell | labels | seed | error |", "| --- | --- | --- | --- |"]
         for f in summary["failed"]:
