@@ -142,7 +142,8 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
             "git_commit": manifest.get("git_commit"), "axes": axes, "metrics": metrics, "family": family,
             "paper_source": (conf.get("paper") or {}).get("source", ""),
             "paper_note": (conf.get("paper") or {}).get("note", ""),
-            "groups": list(groups.values()), "failed": failed, "cells": cells, "report": report_conf,
+            "groups": list(groups.values()), "failed": failed, "cells": cells, "curves": curve_cols,
+            "report": report_conf,
             "n_cells": len(records)}  # fmt: skip
 
 
@@ -182,6 +183,16 @@ def _esc(text: Any) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
+def _md_row(cells: list[Any]) -> str:
+    """One markdown table row, each cell escaped."""
+    return "| " + " | ".join(_esc(c) for c in cells) + " |"
+
+
+def _md_head(head: list[Any]) -> list[str]:
+    """A markdown table's header row and its separator."""
+    return [_md_row(head), "|" + " --- |" * len(head)]
+
+
 def _budget_lines(summary: dict[str, Any]) -> list[str]:
     budgets = sorted({str(g["config"]["n_timesteps"]) for g in summary["groups"] if "n_timesteps" in g["config"]})
     untrained = sorted({g["config"]["algo"] for g in summary["groups"] if "n_timesteps" not in g["config"]})
@@ -207,7 +218,7 @@ def group_table(summary: dict[str, Any]) -> list[str]:
         head.append(m["label"])
         if m["name"] in has_paper:
             head.append(f"{m['label']} (paper)")
-    rows = ["| " + " | ".join(_esc(h) for h in head) + " |", "|" + " --- |" * len(head)]
+    rows = _md_head(head)
     for g in summary["groups"]:
         cells = [g["labels"][a] for a in axes] if axes else ["all"]
         cells += [g["config"]["algo"], str(g["n_ok"])] if algo_column else [str(g["n_ok"])]
@@ -215,7 +226,7 @@ def group_table(summary: dict[str, Any]) -> list[str]:
             cells.append(format_stat(g["stats"][m["name"]]))
             if m["name"] in has_paper:
                 cells.append(_fmt_paper(g["paper"].get(m["name"])))
-        rows.append("| " + " | ".join(_esc(c) for c in cells) + " |")
+        rows.append(_md_row(cells))
     return rows
 
 
@@ -234,8 +245,7 @@ def pivot_tables(summary: dict[str, Any]) -> list[str]:
             title = f"### {m['label']}: {r_axis} × {c_axis}"
             if others:
                 title += " (" + ", ".join(f"{a} = {v}" for a, v in zip(others, rest)) + ")"
-            out += ["", title, "", f"| {_esc(r_axis)} \\ {_esc(c_axis)} | " + " | ".join(_esc(c) for c in axes[c_axis]) + " |",
-                    "|" + " --- |" * (len(axes[c_axis]) + 1)]  # fmt: skip
+            out += ["", title, "", *_md_head([f"{r_axis} \\ {c_axis}", *axes[c_axis]])]
             for r in axes[r_axis]:
                 row = [r]
                 for c in axes[c_axis]:
@@ -248,7 +258,7 @@ def pivot_tables(summary: dict[str, Any]) -> list[str]:
                     if m["name"] in g["paper"]:
                         text += f" (paper {_fmt_paper(g['paper'][m['name']])})"
                     row.append(text)
-                out.append("| " + " | ".join(_esc(x) for x in row) + " |")
+                out.append(_md_row(row))
     return out
 
 
@@ -259,18 +269,17 @@ def _fmt_value(value: float | None, digits: int = 2) -> str:
 def cell_table(summary: dict[str, Any]) -> list[str]:
     """One row per finished cell: axes, seed, status, training minutes, eval values, last curve values."""
     axes = list(summary["axes"])
-    cols = [c for c in summary["report"].get("curves", DEFAULT_CURVES[summary["family"]])
-            if any(c in e["curve_last"] for e in summary["cells"])]  # fmt: skip
+    cols = [c for c in summary["curves"] if any(c in e["curve_last"] for e in summary["cells"])]
     head = ["cell", *axes, "seed", "status", "train (min)", *(m["label"] for m in summary["metrics"]),
             *(f"{c} (training, last)" for c in cols)]  # fmt: skip
-    rows = ["| " + " | ".join(_esc(h) for h in head) + " |", "|" + " --- |" * len(head)]
+    rows = _md_head(head)
     for e in summary["cells"]:
         train_s = e["train_s"]
         row = [f"`{e['cell_id']}`", *(e["labels"][a] for a in axes), str(e["seed"]), e["status"],
                _fmt_value(train_s / 60.0 if is_number(train_s) else None, 1),
                *(_fmt_value(e["metrics"][m["name"]]) for m in summary["metrics"]),
                *(_fmt_value(e["curve_last"].get(c)) for c in cols)]  # fmt: skip
-        rows.append("| " + " | ".join(_esc(x) for x in row) + " |")
+        rows.append(_md_row(row))
     return rows
 
 
@@ -379,7 +388,7 @@ def plot_curves(summary: dict[str, Any], sweep_dir: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cols = summary["report"].get("curves", DEFAULT_CURVES[summary["family"]])
+    cols = summary["curves"]
     targets = summary["report"].get("targets", {})
     axes = list(summary["axes"])
     facet = summary["report"].get("x") or (summary["report"].get("pivot") or {}).get("columns") or (axes[0] if axes else None)
