@@ -139,7 +139,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--conf-file", required=True, help="sweep YAML, e.g. experiments/deck_main.yml")
     sw.add_argument("--address", default=None, help="an existing Ray cluster (default: local Ray in-process)")
     sw.add_argument("--max-concurrent", type=int, default=None, metavar="K", help="cells at once (default: CPUs)")
-    sw.add_argument("--resume", action="store_true", help="skip cells whose JSON says ok")
+    sw.add_argument("--resume", action="store_true", help="skip cells whose JSON says ok; continue interrupted edpf_bdr cells from their checkpoint")
     sw.add_argument("--results-dir", default="results", help="results/<sweep name>/ goes here")
     sw.add_argument("--only", action="append", default=[], metavar="AXIS=LABEL[,LABEL]",
                     help="run only the cells with these labels (repeatable, 'seed' filters seeds), "
@@ -183,6 +183,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         from embodied_algos.edpf_bdr.trainer import EDPFTrainer
 
         if args.resume:
+            given = [flag for flag, value in (("--env-kwargs", env_kwargs), ("-params", params),
+                                              ("--conf-file", args.conf_file)) if value]  # fmt: skip
+            if given:
+                raise SystemExit(f"--resume continues {args.resume} with its own config.json; "
+                                 f"{', '.join(given)} would be ignored: drop them")  # fmt: skip
             trainer = EDPFTrainer.from_run(args.resume, progress=not args.no_progress)
             run_dir = Path(args.resume)
             total = args.n_timesteps or trainer.cfg.n_timesteps

@@ -406,3 +406,40 @@ def test_training_curves_join_the_iterations_where_episodes_ended(tmp_path):
     record = {"status": "ok", "curve": {"frames": [10], "success_rate": [nan]}}
     (tmp_path / "cells" / "c.json").write_text(json.dumps(record))
     assert _mean_curve(tmp_path, {"cells": ["c"]}, "success_rate") is None  # no episode ended: no line
+
+
+def test_an_interrupted_deck_cell_resumes_from_its_checkpoint_to_the_uninterrupted_result(tmp_path, capsys):
+    from embodied_algos.cli import main
+    from embodied_algos.sweep.cell import resumable_run, run_cell
+    from embodied_algos.sweep.runner import describe_plan, plan_sweep
+
+    conf = tmp_path / "tiny.yml"
+    conf.write_text(TINY)
+    cell = next(c for c in expand(load_sweep(conf)) if c.labels["D_target"] == "1" and c.seed == 0)
+    full = run_cell(cell.to_dict(), tmp_path / "full")
+    assert full["status"] == "ok", full.get("error")
+
+    # A cell killed after its first iteration leaves its run folder with a checkpoint at 64 frames.
+    runs = tmp_path / "results" / "tiny" / "runs"
+    folder = runs / cell.cell_id
+    train, _ = cell_argv({**cell.config, "n_timesteps": 64}, folder, folder / "eval.json")
+    assert main(train) == 0
+    assert resumable_run(folder, {**cell.config, "seed": 1}) is None  # another seed's run is not this cell's
+    plan = plan_sweep(conf, tmp_path / "results", resume=True, only=["D_target=1", "seed=0"])
+    assert plan.partial[cell.cell_id]["frames"] == 64
+    line = describe_plan(plan).splitlines()[0]
+    assert line.startswith(f"resume {cell.cell_id}") and "64 frames" in line
+    assert not plan_sweep(conf, tmp_path / "results", only=["D_target=1", "seed=0"]).partial  # only with resume
+
+    resumed = run_cell(cell.to_dict(), runs, resume=True)
+    assert resumed["status"] == "ok", resumed.get("error")
+    assert resumed["resumed"]["frames"] == 64 and "--resume" in resumed["train_argv"]
+    assert resumed["eval"]["metrics"] == full["eval"]["metrics"]
+    same = [json.dumps({k: v for k, v in r["curve"].items() if k != "time_s"}, sort_keys=True) for r in (resumed, full)]
+    assert same[0] == same[1]  # as text: NaN (no episode ended yet) equals NaN there
+    assert resumed["timings"]["train_s"] > resumed["resumed"]["train_s"] > 0
+    capsys.readouterr()
+
+    # Without resume the same folder starts over; an unreadable checkpoint is no run to resume.
+    (find_run_dir(folder, "edpf_bdr") / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    assert resumable_run(folder, cell.config) is None

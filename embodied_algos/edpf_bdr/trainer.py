@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -129,6 +130,7 @@ class EDPFTrainer:
         self.gen = torch.Generator().manual_seed(self.seed + 1)
         self.iteration = 0
         self.frames = 0
+        self._elapsed_before = 0.0  # training seconds of the run before a resume (progress.csv's time_s)
         self._carry = None
         self._tb = None
         if tensorboard:
@@ -299,7 +301,7 @@ class EDPFTrainer:
             last = {
                 "iteration": self.iteration,
                 "frames": self.frames,
-                "time_s": time.perf_counter() - t0,
+                "time_s": self._elapsed_before + time.perf_counter() - t0,
                 **finished_episode_means(batch),
                 "D_current": self.regulator.d_current,
                 "lambda": lam_used,
@@ -350,7 +352,9 @@ class EDPFTrainer:
     def save(self, path: str | Path | None = None) -> Path:
         """Write the checkpoint (default ``<log_dir>/checkpoint.pt``)."""
         path = Path(path) if path else self.log_dir / CHECKPOINT
-        torch.save(self.state_dict(), path)
+        partial = path.with_name(path.name + ".partial")
+        torch.save(self.state_dict(), partial)
+        os.replace(partial, path)  # a run killed while saving keeps its previous checkpoint whole
         return path
 
     @classmethod
@@ -389,7 +393,10 @@ class EDPFTrainer:
         self._truncate_log(self.iteration)
 
     def _truncate_log(self, iteration: int) -> None:
-        """Drop ``progress.csv`` rows written after the checkpoint (they will be redone)."""
+        """Drop ``progress.csv`` rows written after the checkpoint (they will be redone).
+
+        The last row kept also gives the training time so far, so ``time_s`` keeps counting on.
+        """
         path = self.log_dir / "progress.csv"
         if not path.exists():
             return
@@ -398,6 +405,8 @@ class EDPFTrainer:
         kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= iteration]
         with path.open("w", newline="") as f:
             csv.writer(f).writerows(kept)
+        if len(kept) > 1 and "time_s" in rows[0]:
+            self._elapsed_before = float(kept[-1][rows[0].index("time_s")])
 
 
 def load_run_agent(run_dir: str | Path) -> tuple[EDPFAgent, EDPFConfig, float, dict[str, Any]]:

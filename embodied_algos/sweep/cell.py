@@ -5,6 +5,11 @@
 folder (``<runs>/<cell_id>/``, emptied first, so the run folder is always ``..._1``), and returns the
 record that becomes ``cells/<cell_id>.json``. It never raises: a failure is a record with
 ``status: failed``, the error text and the traceback.
+
+With ``resume``, an EDPF-BDR cell whose training was interrupted (its folder holds a run with a
+readable checkpoint, but the cell has no finished JSON) continues that run with
+``embodied train --resume`` instead of starting over; the checkpoint resumes exactly, so the cell's
+result is the one an uninterrupted run gives (:func:`resumable_run`).
 """
 
 from __future__ import annotations
@@ -37,15 +42,23 @@ def _kv(mapping: dict[str, Any]) -> list[str]:
 
 
 def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | Path,
-              run_dir: str | Path | None = None) -> tuple[list[str] | None, list[str]]:  # fmt: skip
+              run_dir: str | Path | None = None,
+              resume_from: str | Path | None = None) -> tuple[list[str] | None, list[str]]:  # fmt: skip
     """``(train argv or None for the planner, eval argv)`` for :func:`embodied_algos.cli.main`.
 
     ``run_dir`` is the folder ``train`` wrote (needed for the eval argv of a trained algorithm).
+    ``resume_from`` is an interrupted EDPF-BDR run of this cell: the train argv continues it
+    (``--resume``; the run's own ``config.json`` holds the env kwargs, hyperparameters and seed).
     """
     algo, env = config["algo"], config["env"]
     ev = config["eval"]
     train: list[str] | None = None
-    if algo != PLANNER:
+    if resume_from is not None:
+        if algo != "edpf_bdr":
+            raise ValueError(f"only edpf_bdr runs can be resumed, not {algo!r}")
+        train = ["train", "--algo", algo, "--env", env, "-n", str(config["n_timesteps"]),
+                 "--resume", str(resume_from), "--no-progress"]  # fmt: skip
+    elif algo != PLANNER:
         train = ["train", "--algo", algo, "--env", env, "-n", str(config["n_timesteps"]),
                  "--seed", str(config["seed"]), "-f", str(log_folder)]  # fmt: skip
         if config.get("conf_file"):
@@ -93,6 +106,31 @@ def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None, s
         raise FileNotFoundError(f"train wrote no run folder under {base}" + (f" for {env_id}" if env_id else "")
                                 + (f" with seed {seed}" if seed is not None else ""))
     return max(runs, key=lambda p: int(p.name.rsplit("_", 1)[-1]))
+
+
+def resumable_run(cell_folder: str | Path, config: dict[str, Any]) -> tuple[Path, dict[str, Any]] | None:
+    """An interrupted EDPF-BDR run in ``cell_folder`` that ``--resume`` can continue, or None.
+
+    Returns ``(run folder, {"iteration", "frames", "train_s"})``: where its checkpoint stands and the
+    training seconds ``progress.csv`` had logged by then. Other algorithms (rl_zoo3 and BenchMARL
+    runs have no exact resume here), a missing or unreadable checkpoint, or one of another seed give
+    None: the cell starts over.
+    """
+    if config.get("algo") != "edpf_bdr":
+        return None
+    from embodied_algos.edpf_bdr.trainer import CHECKPOINT, CheckpointError, read_checkpoint
+
+    try:
+        run = find_run_dir(cell_folder, "edpf_bdr")
+        ckpt = read_checkpoint(run / CHECKPOINT)
+    except (FileNotFoundError, CheckpointError):
+        return None
+    if int(ckpt["seed"]) != int(config["seed"]):
+        return None
+    iteration = int(ckpt["iteration"])
+    curve = read_curve(run, max_points=10**9)
+    train_s = next((t for it, t in zip(curve.get("iteration", []), curve.get("time_s", [])) if it == iteration), 0.0)
+    return run, {"iteration": iteration, "frames": int(ckpt["frames"]), "train_s": float(train_s)}
 
 
 def local_run_dir(sweep: str | Path, run_dir: str) -> Path:
@@ -190,11 +228,14 @@ def _main(argv: list[str], stderr: _Tee) -> None:
         raise RuntimeError(f"embodied {argv[0]} exited with status {rc}: {tail}")
 
 
-def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1) -> dict[str, Any]:
+def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1,
+             resume: bool = False) -> dict[str, Any]:  # fmt: skip
     """Train and evaluate one cell (a :meth:`Cell.to_dict`); the record for ``cells/<id>.json``.
 
     The cell's folder ``<runs_root>/<cell_id>/`` is emptied first and holds the run folder, the
-    eval JSON and ``cell.log`` (everything the two commands printed).
+    eval JSON and ``cell.log`` (everything the two commands printed). With ``resume``, an
+    interrupted EDPF-BDR run there is continued instead (:func:`resumable_run`); the record then
+    says so under ``resumed``, and ``timings.train_s`` adds the training seconds before the resume.
     """
     t0 = time.time()
     record: dict[str, Any] = {**cell, "status": "running", "error": None, "traceback": None,
@@ -202,26 +243,32 @@ def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1
     timings: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t0))}
     record["timings"] = timings
     folder = Path(runs_root).resolve() / cell["cell_id"]
-    shutil.rmtree(folder, ignore_errors=True)
-    folder.mkdir(parents=True)
-    eval_json = folder / "eval.json"
     config = cell["config"]
+    partial = resumable_run(folder, config) if resume else None
+    if partial is None:
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+    eval_json = folder / "eval.json"
     with contextlib.suppress(Exception):
         import torch
 
         torch.set_num_threads(torch_threads)
-    with (folder / "cell.log").open("w") as log:
+    with (folder / "cell.log").open("a" if partial else "w") as log:
         out, err = _Tee(log), _Tee(log)
         try:
             with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-                train, _ = cell_argv(config, folder, eval_json)
+                train, _ = cell_argv(config, folder, eval_json, resume_from=partial[0] if partial else None)
                 run_dir = None
+                if partial is not None:
+                    record["resumed"] = {"run_dir": str(partial[0]), **partial[1]}
+                    print(f"resuming the interrupted run at iteration {partial[1]['iteration']} "
+                          f"({partial[1]['frames']} frames)", flush=True)  # fmt: skip
                 if train is not None:
                     record["train_argv"] = train
                     print("$ embodied " + " ".join(train), flush=True)
                     t = time.time()
                     _main(train, err)
-                    timings["train_s"] = time.time() - t
+                    timings["train_s"] = time.time() - t + (partial[1]["train_s"] if partial else 0.0)
                     run_dir = find_run_dir(folder, config["algo"])
                     record["run_dir"] = str(run_dir)
                 _, evaluate = cell_argv(config, folder, eval_json, run_dir)

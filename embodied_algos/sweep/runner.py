@@ -10,7 +10,8 @@
   it; on a multi-node cluster give the nodes a shared ``--results-dir``).
 
 A failed cell is recorded and the others go on; ``resume=True`` skips cells whose JSON says ``ok``
-(failed and missing cells run again). :func:`plan_sweep` says which cells a run would train, without
+(failed and missing cells run again; an EDPF-BDR cell interrupted mid-training continues from its
+last checkpoint, see :func:`~embodied_algos.sweep.cell.resumable_run`). :func:`plan_sweep` says which cells a run would train, without
 starting anything (``embodied sweep --dry-run``).
 """
 
@@ -23,11 +24,11 @@ import platform
 import subprocess
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from embodied_algos.sweep.cell import _versions, run_cell
+from embodied_algos.sweep.cell import _versions, resumable_run, run_cell
 from embodied_algos.sweep.config import Cell, SweepConfig, expand, load_sweep, select_cells
 
 
@@ -98,6 +99,8 @@ class SweepPlan:
     todo: list[Cell]
     skipped: list[Cell]
     previous: dict[str, str]  # cell_id -> status of the cell JSON already there ("ok" / "failed" / "unreadable")
+    #: cell_id -> where an interrupted run that ``resume`` continues stands (``resumable_run``'s dict)
+    partial: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def plan_sweep(
@@ -118,7 +121,12 @@ def plan_sweep(
         elif cell_json_path(sweep_dir, cell.cell_id).exists():
             previous[cell.cell_id] = "unreadable"
         (skipped if resume and previous.get(cell.cell_id) == "ok" else todo).append(cell)
-    return SweepPlan(cfg, sweep_dir, cells, selected, todo, skipped, previous)
+    partial: dict[str, dict[str, Any]] = {}
+    for cell in todo if resume else []:
+        found = resumable_run(sweep_dir / "runs" / cell.cell_id, cell.config)
+        if found is not None:
+            partial[cell.cell_id] = found[1]
+    return SweepPlan(cfg, sweep_dir, cells, selected, todo, skipped, previous, partial)
 
 
 def describe_plan(plan: SweepPlan) -> str:
@@ -128,17 +136,21 @@ def describe_plan(plan: SweepPlan) -> str:
     for cell in plan.selected:
         status = plan.previous.get(cell.cell_id)
         if cell.cell_id in skipped:
-            action, why = "skip ", "finished"
+            action, why = "skip  ", "finished"
+        elif cell.cell_id in plan.partial:
+            at = plan.partial[cell.cell_id]
+            action, why = "resume", f"interrupted; continues from its checkpoint at {at['frames']} frames"
         elif status is None:
-            action, why = "run  ", "no result yet"
+            action, why = "run   ", "no result yet"
         elif status == "ok":
-            action, why = "rerun", "finished; its result would be replaced: add --resume to keep it"
+            action, why = "rerun ", "finished; its result would be replaced: add --resume to keep it"
         else:
-            action, why = "rerun", f"last status {status}"
+            action, why = "rerun ", f"last status {status}"
         labels = " ".join(f"{k}={v}" for k, v in cell.labels.items())
         lines.append(f"{action} {cell.cell_id}  {labels} seed={cell.seed}  ({why})")
     replaced = sum(plan.previous.get(c.cell_id) == "ok" for c in plan.todo)
-    lines.append(f"sweep {plan.cfg.name}: {len(plan.todo)} to train, {len(plan.skipped)} skipped, "
+    resumed = f" ({len(plan.partial)} resumed)" if plan.partial else ""
+    lines.append(f"sweep {plan.cfg.name}: {len(plan.todo)} to train{resumed}, {len(plan.skipped)} skipped, "
                  f"{len(plan.selected)} selected of {len(plan.cells)}"
                  + (f"; {replaced} finished results would be replaced" if replaced else "")
                  + f" -> {plan.sweep_dir}")  # fmt: skip
@@ -163,7 +175,8 @@ def run_sweep(
             starts a local Ray in-process with ``os.cpu_count()`` CPUs (or uses the Ray session this
             process already has).
         max_concurrent: cells in flight at once (default: the cluster's CPUs / ``cpus_per_cell``).
-        resume: skip cells whose JSON says ``ok``.
+        resume: skip cells whose JSON says ``ok``, and continue interrupted EDPF-BDR cells from
+            their last checkpoint.
         progress: a tqdm bar over cells with done / failed / running counts.
         only: ``AXIS=LABEL[,LABEL...]`` filters (:func:`~embodied_algos.sweep.config.select_cells`):
             run only the matching cells; ``sweep.json`` still lists the whole grid.
@@ -207,7 +220,7 @@ def run_sweep(
             while pending or running:
                 while pending and len(running) < k:
                     cell = pending.pop()
-                    ref = remote.remote(cell.to_dict(), str(runs_dir))
+                    ref = remote.remote(cell.to_dict(), str(runs_dir), resume=resume)
                     running[ref] = (cell, time.time())
                 bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=len(running), skipped=skipped)
                 ready, _ = ray.wait(list(running), num_returns=1)

@@ -43,6 +43,9 @@ def test_resume_gives_the_same_curve_as_an_uninterrupted_run(tmp_path):
         assert {k: v for k, v in ra.items() if k not in skip} == {k: v for k, v in rb.items() if k not in skip}
     for pa, pb in zip(full.agent.parameters(), resumed.agent.parameters()):
         assert torch.equal(pa, pb)
+    times = [float(r["time_s"]) for r in b]
+    assert times == sorted(times) and times[2] > times[1]  # the resumed run's clock goes on from the checkpoint
+    assert not list((tmp_path / "part").glob("*.partial"))  # checkpoints are written whole, then renamed
 
 
 @pytest.mark.parametrize(
@@ -77,6 +80,8 @@ def test_cli_train_eval_export(tmp_path):
     run = tmp_path / "edpf_bdr" / "DeckSwarm-v0_1"
     assert (run / "checkpoint.pt").is_file() and (run / "progress.csv").is_file()
     assert any((run / "tb").iterdir())
+    with pytest.raises(SystemExit, match=r"own config.json; -params would be ignored"):  # not silently
+        main(["train", "--algo", "edpf_bdr", "--resume", str(run), "-params", "D_target:3.0"])
     assert main(["eval", "--algo", "edpf_bdr", "--folder", str(run), "--n-episodes", "3"]) == 0
     result = json.loads((run / "eval.json").read_text())
     assert result["metrics"]["success_rate"]["n"] <= 3 and result["n_episodes"] == 3
