@@ -104,9 +104,15 @@ class SweepPlan:
 
 
 def plan_sweep(
-    conf_file: str | Path, results_dir: str | Path = "results", resume: bool = False, only: list[str] | None = None
+    conf_file: str | Path, results_dir: str | Path = "results", resume: bool = False, only: list[str] | None = None,
+    find_partial: bool = True,
 ) -> SweepPlan:
-    """Expand ``conf_file``, apply ``only`` and ``resume`` against ``results_dir``; nothing runs or is written."""
+    """Expand ``conf_file``, apply ``only`` and ``resume`` against ``results_dir``; nothing runs or is written.
+
+    With ``resume`` and ``find_partial``, the plan also says which cells would continue an
+    interrupted run (``partial``; it reads their checkpoints). :func:`run_sweep` skips that: each
+    cell looks for its own run where it runs.
+    """
     cfg = load_sweep(conf_file)
     cells = expand(cfg)
     selected = select_cells(cfg, cells, only) if only else cells
@@ -122,7 +128,7 @@ def plan_sweep(
             previous[cell.cell_id] = "unreadable"
         (skipped if resume and previous.get(cell.cell_id) == "ok" else todo).append(cell)
     partial: dict[str, dict[str, Any]] = {}
-    for cell in todo if resume else []:
+    for cell in todo if resume and find_partial else []:
         found = resumable_run(sweep_dir / "runs" / cell.cell_id, cell.config)
         if found is not None:
             partial[cell.cell_id] = found[1]
@@ -189,7 +195,7 @@ def run_sweep(
 
     if max_concurrent is not None and max_concurrent < 1:
         raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
-    plan = plan_sweep(conf_file, results_dir, resume=resume, only=only)
+    plan = plan_sweep(conf_file, results_dir, resume=resume, only=only, find_partial=False)
     cfg, cells, selected, todo, sweep_dir = plan.cfg, plan.cells, plan.selected, plan.todo, plan.sweep_dir
     skipped = len(plan.skipped)
     cells_dir, runs_dir = sweep_dir / "cells", sweep_dir / "runs"
