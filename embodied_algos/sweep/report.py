@@ -335,7 +335,8 @@ def plot_metrics(summary: dict[str, Any], out_dir: Path) -> list[Path]:
         ax.set_xlabel(x_axis or "")
         ax.set_ylabel(m["label"])
         cut = ", cut to the metric's range" if any(b is not None for b in m["bounds"]) else ""
-        ax.set_title(f"{summary['name']}: {m['label']} (mean ± 95% CI over seeds{cut})", fontsize=9)
+        # Two lines: on one, a long sweep name pushed the end of the title past the figure's edge.
+        ax.set_title(f"{summary['name']}: {m['label']}\n(mean ± 95% CI over seeds{cut})", fontsize=9)
         ax.grid(alpha=0.3)
         if len(lines) > 1 or any(g["paper"] for g in summary["groups"]):
             ax.legend(fontsize=7, ncol=2)
