@@ -160,3 +160,20 @@ def test_drq_critic_trains_the_encoder_actor_does_not(state_env):
 def test_clear_errors_for_envs_without_a_plan():
     with pytest.raises(ValueError, match="Dict observation"):
         ResidualSAC("MlpPolicy", gym.make("Pendulum-v1"), device="cpu")
+
+
+def _trained_parameters(seed: int) -> dict[str, th.Tensor]:
+    env = gym.make(STATE_ID, horizon=40)
+    model = ResidualSAC("DrQPolicy", env, **{**SMALL, "seed": seed})
+    model.learn(60)  # 20 random steps, then 40 updates
+    env.close()
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+
+def test_same_seed_trains_the_same_weights():
+    """Training is reproducible: same seed, same code -> bit-identical networks; another seed differs."""
+    first, again, other = _trained_parameters(0), _trained_parameters(0), _trained_parameters(1)
+    assert first.keys() == again.keys()
+    for name in first:
+        assert th.equal(first[name], again[name]), f"{name} differs between two runs with seed 0"
+    assert any(not th.equal(first[k], other[k]) for k in first if first[k].is_floating_point())
