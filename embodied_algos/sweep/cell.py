@@ -22,6 +22,7 @@ import math
 import os
 import platform
 import shutil
+import subprocess
 import time
 import traceback
 from pathlib import Path
@@ -202,6 +203,25 @@ class _Tee(io.TextIOBase):
         self.fh.flush()
 
 
+def git_commit() -> str | None:
+    """The commit of the checkout this package runs from, or None outside a git checkout."""
+    with contextlib.suppress(Exception):
+        root = Path(__file__).resolve().parents[2]
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if out.returncode == 0:
+            return out.stdout.strip()
+    return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (floating-point results of long training runs can differ between CPUs)."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
 def _versions() -> dict[str, str]:
     import embodied_envs
 
@@ -239,7 +259,8 @@ def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1
     """
     t0 = time.time()
     record: dict[str, Any] = {**cell, "status": "running", "error": None, "traceback": None,
-                              "host": platform.node(), "pid": os.getpid(), "versions": _versions()}  # fmt: skip
+                              "host": platform.node(), "cpu": cpu_model(), "pid": os.getpid(),
+                              "versions": _versions(), "git_commit": git_commit()}  # fmt: skip
     timings: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t0))}
     record["timings"] = timings
     folder = Path(runs_root).resolve() / cell["cell_id"]

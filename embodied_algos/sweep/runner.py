@@ -21,14 +21,13 @@ import contextlib
 import json
 import os
 import platform
-import subprocess
 import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from embodied_algos.sweep.cell import _versions, resumable_run, run_cell
+from embodied_algos.sweep.cell import _versions, git_commit, resumable_run, run_cell
 from embodied_algos.sweep.config import Cell, SweepConfig, expand, load_sweep, select_cells
 
 
@@ -54,15 +53,6 @@ def load_cell_result(sweep_dir: str | Path, cell_id: str) -> dict[str, Any] | No
         return None
 
 
-def _git_commit() -> str | None:
-    with contextlib.suppress(Exception):
-        root = Path(__file__).resolve().parents[2]
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        if out.returncode == 0:
-            return out.stdout.strip()
-    return None
-
-
 def sweep_manifest(cfg: SweepConfig, cells: list[Cell], extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """What ``sweep.json`` holds: the exact config, versions, and every cell's id and config."""
     return {
@@ -75,7 +65,7 @@ def sweep_manifest(cfg: SweepConfig, cells: list[Cell], extra: dict[str, Any] | 
         "axes": {a: list(labels) for a, labels in cfg.axes.items()},
         "seeds": cfg.seeds,
         "versions": _versions(),
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(),
         "cells": [c.to_dict() for c in cells],
         **(extra or {}),
     }
