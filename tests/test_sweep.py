@@ -243,8 +243,9 @@ def test_sweep_records_every_cell_and_a_failure_does_not_stop_the_others(swept):
             assert rec["eval"]["n_episodes"] == 2 and "success_rate" in rec["eval"]["metrics"]
             assert rec["timings"]["train_s"] > 0 and rec["curve"]["frames"][-1] == 128
             assert Path(rec["run_dir"]).name == "DeckSwarm-v0_1"
-            # what the cell ran on: the checkout's commit (this repo is a git checkout) and the CPU
-            assert rec["git_commit"] == manifest["git_commit"] and len(rec["git_commit"]) == 40
+            # what the cell ran on: the checkout's commit (None only outside a git checkout) and the CPU
+            assert rec["git_commit"] == manifest["git_commit"]
+            assert rec["git_commit"] is None or len(rec["git_commit"]) == 40
             assert rec["cpu"]
 
 
