@@ -12,7 +12,7 @@ import yaml
 import embodied_envs
 from embodied_algos.evaluation import confidence_interval
 from embodied_algos.residual_sac.runs import run_seed
-from embodied_algos.sweep.cell import cell_argv, find_run_dir
+from embodied_algos.sweep.cell import SIMD_FLAGS, cell_argv, find_run_dir
 from embodied_algos.sweep.config import (
     SweepConfigError,
     expand,
@@ -247,6 +247,7 @@ def test_sweep_records_every_cell_and_a_failure_does_not_stop_the_others(swept):
             assert rec["git_commit"] == manifest["git_commit"]
             assert rec["git_commit"] is None or len(rec["git_commit"]) == 40
             assert rec["cpu"]
+            assert isinstance(rec["cpu_simd"], list) and set(rec["cpu_simd"]) <= set(SIMD_FLAGS)
 
 
 def test_dry_run_lists_what_would_train_and_writes_nothing(swept, tmp_path, capsys):

@@ -222,6 +222,25 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+#: vector-instruction flags that change which oneDNN / MKL kernels run, hence the float results
+SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile")
+
+
+def cpu_simd() -> list[str]:
+    """The CPU's vector-instruction flags among :data:`SIMD_FLAGS` (empty where unknown).
+
+    Two CPUs with the same model name can differ here; oneDNN picks its kernels by them, and a
+    long training run with the same seed gives different weights on AVX2 and AVX-512 kernels
+    (``scripts/insertion/determinism_check.py``).
+    """
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                present = set(line.split(":", 1)[1].split())
+                return [flag for flag in SIMD_FLAGS if flag in present]
+    return []
+
+
 def _versions() -> dict[str, str]:
     import embodied_envs
 
@@ -259,7 +278,7 @@ def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1
     """
     t0 = time.time()
     record: dict[str, Any] = {**cell, "status": "running", "error": None, "traceback": None,
-                              "host": platform.node(), "cpu": cpu_model(), "pid": os.getpid(),
+                              "host": platform.node(), "cpu": cpu_model(), "cpu_simd": cpu_simd(), "pid": os.getpid(),
                               "versions": _versions(), "git_commit": git_commit()}  # fmt: skip
     timings: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t0))}
     record["timings"] = timings
