@@ -213,13 +213,18 @@ def git_commit() -> str | None:
     return None
 
 
-def cpu_model() -> str:
-    """The CPU's model name (floating-point results of long training runs can differ between CPUs)."""
+def _cpuinfo(field: str) -> str | None:
+    """The first ``field : value`` of ``/proc/cpuinfo`` (None where there is no such file or field)."""
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith(field):
                 return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
+    return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (floating-point results of long training runs can differ between CPUs)."""
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
 
 
 #: vector-instruction flags that change which oneDNN / MKL kernels run, hence the float results
@@ -233,12 +238,8 @@ def cpu_simd() -> list[str]:
     long training run with the same seed gives different weights on AVX2 and AVX-512 kernels
     (``scripts/insertion/determinism_check.py``).
     """
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                present = set(line.split(":", 1)[1].split())
-                return [flag for flag in SIMD_FLAGS if flag in present]
-    return []
+    present = set((_cpuinfo("flags") or "").split())
+    return [flag for flag in SIMD_FLAGS if flag in present]
 
 
 def _versions() -> dict[str, str]:
