@@ -236,7 +236,7 @@ def cpu_simd() -> list[str]:
 
     Two CPUs with the same model name can differ here; oneDNN picks its kernels by them, and a
     long training run with the same seed gives different weights on AVX2 and AVX-512 kernels
-    (``scripts/insertion/determinism_check.py``).
+    (``scripts/determinism_check.py``).
     """
     present = set((_cpuinfo("flags") or "").split())
     return [flag for flag in SIMD_FLAGS if flag in present]
