@@ -3,6 +3,7 @@
     python scripts/determinism_check.py --algo residual_sac [--env embodied_envs/RJ45InsertionState-v0] \\
         [--steps 3000] [--seed 0] [--out results/determinism/RJ45InsertionState-v0.json]
     python scripts/determinism_check.py --algo edpf_bdr [--env embodied_envs/DeckSwarm-v0] [--steps 4096]
+    python scripts/determinism_check.py --algo edpf_bdr --variants default,default_again   # a subset
 
 Trains with ``embodied train`` (the path a sweep cell takes) once per variant, each in its own
 process with one torch thread, and compares every run with the first: the largest absolute
@@ -108,7 +109,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="training steps (frames) per run; default 3000 (learning starts at 1,000) / 4096")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="JSON path (default results/determinism/<EnvName>.json)")
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help=f"comma-separated, the first is the reference (default: all of {', '.join(VARIANTS)})")
     args = parser.parse_args(argv)
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = sorted(set(variants) - set(VARIANTS))
+    if unknown or not variants:
+        parser.error(f"--variants {args.variants!r}: unknown {unknown}; allowed: {', '.join(VARIANTS)}")
     env_id, steps = args.env or DEFAULTS[args.algo][0], args.steps or DEFAULTS[args.algo][1]
     out = args.out or Path("results/determinism") / f"{env_id.split('/')[-1]}.json"
     outcome = _sac_outcome if args.algo == "residual_sac" else _edpf_outcome
@@ -116,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, dict] = {}
     reference: tuple[dict, list[str]] | None = None
     with tempfile.TemporaryDirectory(prefix="determinism_") as tmp:
-        for name, extra_env in VARIANTS.items():
+        for name in variants:
+            extra_env = VARIANTS[name]
             print(f"training {name} ({steps} steps, {extra_env or 'machine defaults'}) ...", flush=True)
             command, seconds = _train(args.algo, env_id, steps, args.seed, Path(tmp) / name, extra_env)
             params, logged = outcome(_run_dir(Path(tmp) / name, args.algo))

@@ -1,0 +1,36 @@
+"""scripts/determinism_check.py on EDPF-BDR: two processes with the same seed train the same run."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "determinism_check.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("determinism_check", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_two_processes_with_one_seed_train_identical_deck_runs(tmp_path):
+    out = tmp_path / "deck.json"
+    assert _script().main(["--algo", "edpf_bdr", "--steps", "2048", "--variants", "default,default_again",
+                           "--out", str(out)]) == 0  # fmt: skip
+    result = json.loads(out.read_text())
+    again = result["runs"]["default_again"]
+    assert again["episodes"] == 1 and again["max_abs_param_diff_vs_default"] == 0.0
+    assert again["same_log_as_default"] and again["first_different_row"] is None
+    assert result["algo"] == "edpf_bdr" and isinstance(result["cpu_simd"], list)
+
+
+def test_an_unknown_variant_is_named_with_the_allowed_ones(capsys):
+    with pytest.raises(SystemExit):
+        _script().main(["--algo", "edpf_bdr", "--variants", "default,avx9"])
+    err = capsys.readouterr().err
+    assert "avx9" in err and "onednn_avx2" in err
