@@ -1,4 +1,4 @@
-"""scripts/determinism_check.py on EDPF-BDR: two processes with the same seed train the same run."""
+"""scripts/determinism_check.py: two processes with the same seed train the same EDPF-BDR / ResidualSAC run."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "determinism_check.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "determinism_check.py"
 
 
 def _script():
@@ -18,15 +18,17 @@ def _script():
     return module
 
 
-def test_two_processes_with_one_seed_train_identical_deck_runs(tmp_path):
-    out = tmp_path / "deck.json"
-    assert _script().main(["--algo", "edpf_bdr", "--steps", "2048", "--variants", "default,default_again",
+@pytest.mark.parametrize(("algo", "steps", "logged"), [("edpf_bdr", 2048, 1), ("residual_sac", 1200, 6)])
+def test_two_processes_with_one_seed_train_identical_runs(tmp_path, algo, steps, logged):
+    # residual_sac: learning starts at 1,000 steps, so 1,200 steps are 200 updates of SAC (6 episodes)
+    out = tmp_path / f"{algo}.json"
+    assert _script().main(["--algo", algo, "--steps", str(steps), "--variants", "default,default_again",
                            "--out", str(out)]) == 0  # fmt: skip
     result = json.loads(out.read_text())
     again = result["runs"]["default_again"]
-    assert again["episodes"] == 1 and again["max_abs_param_diff_vs_default"] == 0.0
+    assert again["episodes"] == logged and again["max_abs_param_diff_vs_default"] == 0.0
     assert again["same_log_as_default"] and again["first_different_row"] is None
-    assert result["algo"] == "edpf_bdr" and isinstance(result["cpu_simd"], list)
+    assert result["algo"] == algo and isinstance(result["cpu_simd"], list)
 
 
 def test_an_unknown_variant_is_named_with_the_allowed_ones(capsys):
