@@ -35,7 +35,8 @@ import time
 import zipfile
 from pathlib import Path
 
-from embodied_algos.sweep.cell import cpu_model, cpu_simd
+from embodied_algos.residual_sac.runs import model_path
+from embodied_algos.sweep.cell import cpu_model, cpu_simd, find_run_dir
 
 VARIANTS: dict[str, dict[str, str]] = {
     "default": {},
@@ -64,19 +65,11 @@ def _train(algo: str, env_id: str, steps: int, seed: int, folder: Path,
     return argv, time.perf_counter() - t0
 
 
-def _run_dir(folder: Path, algo: str) -> Path:
-    run_dirs = sorted(folder.glob(f"{algo}/*_1"))
-    if len(run_dirs) != 1:
-        raise SystemExit(f"expected one run folder under {folder / algo}, found {run_dirs}")
-    return run_dirs[0]
-
-
 def _sac_outcome(run: Path) -> tuple[dict, list[str]]:
     """Final policy parameters and the ``r,l`` of every episode (the header holds a start time)."""
     import torch
 
-    model = next(p for p in run.glob("*.zip") if p.name != "best_model.zip")
-    with zipfile.ZipFile(model) as z:
+    with zipfile.ZipFile(model_path(run, "last")) as z:
         params = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu")
     lines = (run / "0.monitor.csv").read_text().splitlines()[2:]
     return params, [",".join(line.split(",")[:2]) for line in lines]
@@ -127,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             extra_env = VARIANTS[name]
             print(f"training {name} ({steps} steps, {extra_env or 'machine defaults'}) ...", flush=True)
             command, seconds = _train(args.algo, env_id, steps, args.seed, Path(tmp) / name, extra_env)
-            params, logged = outcome(_run_dir(Path(tmp) / name, args.algo))
+            params, logged = outcome(find_run_dir(Path(tmp) / name, args.algo))
             if reference is None:
                 reference = (params, logged)
             ref_params, ref_logged = reference

@@ -245,7 +245,8 @@ def test_sweep_records_every_cell_and_a_failure_does_not_stop_the_others(swept):
             assert Path(rec["run_dir"]).name == "DeckSwarm-v0_1"
             # what the cell ran on: the checkout's commit (None only outside a git checkout) and the CPU
             assert rec["git_commit"] == manifest["git_commit"]
-            assert rec["git_commit"] is None or len(rec["git_commit"]) == 40
+            in_checkout = (Path(embodied_envs.__file__).resolve().parents[1] / ".git").exists()
+            assert len(rec["git_commit"]) == 40 if in_checkout else rec["git_commit"] is None
             assert rec["cpu"]
             assert isinstance(rec["cpu_simd"], list) and set(rec["cpu_simd"]) <= set(SIMD_FLAGS)
 
