@@ -88,6 +88,7 @@ STAT_NAMES = (
     "overloads",
     "execution_errors",
     "efficient_loads",
+    "collision_events_agent",
 )
 (
     ST_ISSUED,
@@ -103,6 +104,7 @@ STAT_NAMES = (
     ST_OVERLOAD,
     ST_ERROR,
     ST_EFFICIENT,
+    ST_CONFLICTS,
 ) = range(len(STAT_NAMES))
 NUM_STATS = len(STAT_NAMES)
 
@@ -269,7 +271,7 @@ def reset_deck(
 def step_deck(
     b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
     req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
-    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
+    blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
     shaping, phi,
 ):  # fmt: skip
     """Advance deck ``b`` by one step under ``actions[b]`` (see the module docstring)."""
@@ -341,12 +343,16 @@ def step_deck(
         if j >= 0 and j != i and tgt[b, j, 0] == pos[b, i, 0] and tgt[b, j, 1] == pos[b, i, 1]:
             events[b, i, EV_COLL_AGENT] = 1
             events[b, j, EV_COLL_AGENT] = 1
+            stats[b, ST_CONFLICTS] += 1  # one conflict event per swapping pair
             tgt[b, i, 0] = pos[b, i, 0]
             tgt[b, i, 1] = pos[b, i, 1]
             tgt[b, j, 0] = pos[b, j, 0]
             tgt[b, j, 1] = pos[b, j, 1]
 
-    # vertex conflicts: nobody may enter a cell that another agent ends up in
+    # vertex conflicts: nobody may enter a cell that another agent ends up in. Each round counts
+    # the claims on every target cell, marks the movers into a cell claimed twice, clears the
+    # counts (at the targets they were made on, before any target moves: ``cnt`` is all zero
+    # between rounds and between steps) and only then sends the marked movers back.
     changed = True
     while changed:
         changed = False
@@ -354,14 +360,19 @@ def step_deck(
             cnt[b, tgt[b, i, 0], tgt[b, i, 1]] += 1
         for i in range(n):
             moving = tgt[b, i, 0] != pos[b, i, 0] or tgt[b, i, 1] != pos[b, i, 1]
-            if moving and cnt[b, tgt[b, i, 0], tgt[b, i, 1]] > 1:
+            blocked[b, i] = 1 if (moving and cnt[b, tgt[b, i, 0], tgt[b, i, 1]] > 1) else 0
+        for i in range(n):
+            if blocked[b, i] and cnt[b, tgt[b, i, 0], tgt[b, i, 1]] > 1:
+                stats[b, ST_CONFLICTS] += 1  # one conflict event per contested cell and round
+                cnt[b, tgt[b, i, 0], tgt[b, i, 1]] = 1
+        for i in range(n):
+            cnt[b, tgt[b, i, 0], tgt[b, i, 1]] = 0
+        for i in range(n):
+            if blocked[b, i]:
                 events[b, i, EV_COLL_AGENT] = 1
                 tgt[b, i, 0] = pos[b, i, 0]
                 tgt[b, i, 1] = pos[b, i, 1]
                 changed = True
-        for i in range(n):
-            cnt[b, tgt[b, i, 0], tgt[b, i, 1]] = 0
-            cnt[b, pos[b, i, 0], pos[b, i, 1]] = 0
 
     # apply the moves
     for i in range(n):
@@ -494,7 +505,7 @@ def step_deck(
 def _step_batch_parallel(
     active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
     req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
-    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
+    blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
     shaping, phi,
 ):  # fmt: skip
     for b in prange(pos.shape[0]):
@@ -502,7 +513,7 @@ def _step_batch_parallel(
             step_deck(
                 b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
                 req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
-                target_id, occ, cnt, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
+                target_id, occ, cnt, blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
                 cum_reward, dist_supply, dist_target, shaping, phi,
             )  # fmt: skip
 
@@ -511,7 +522,7 @@ def _step_batch_parallel(
 def _step_batch_serial(
     active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
     req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
-    tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
+    blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
     shaping, phi,
 ):  # fmt: skip
     for b in range(pos.shape[0]):
@@ -519,7 +530,7 @@ def _step_batch_serial(
             step_deck(
                 b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
                 req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
-                target_id, occ, cnt, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
+                target_id, occ, cnt, blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
                 cum_reward, dist_supply, dist_target, shaping, phi,
             )  # fmt: skip
 
@@ -610,6 +621,7 @@ class DeckCore:
         self.rng = np.zeros(b, np.uint64)
         self.occ = np.full((b, h, w), -1, np.int32)
         self.cnt = np.zeros((b, h, w), np.int32)
+        self.blocked = np.zeros((b, n), np.uint8)
         self.tgt = np.zeros((b, n, 2), np.int32)
         self.pred = np.zeros((b, max(1, cfg.congestion_beta_h), n, 2), np.int32)
         self.scratch = np.zeros((b, len(self.spawn)), np.int32)
@@ -678,7 +690,7 @@ class DeckCore:
             mask, acts, self.pos, self.prev, self.load, self.last_move, self.signal, self.hist,
             self.dyn, self.obst, self.req_active, self.req_amount, self.req_rem, self.req_open,
             self.req_due, self.t, self.rng, self.static, self.walkable_floor, self.is_supply,
-            self.target_id, self.occ, self.cnt, self.tgt, self.pred, self.ip, self.fp,
+            self.target_id, self.occ, self.cnt, self.blocked, self.tgt, self.pred, self.ip, self.fp,
             self.weights, self.events, self.congestion, self.rewards, self.stats,
             self.cum_reward, self.dist_supply, self.dist_target, self.shaping, self._phi,
         )  # fmt: skip
