@@ -338,7 +338,7 @@ class EDPFTrainer:
             "regulator": self.regulator.state_dict(),
             "iteration": self.iteration,
             "frames": self.frames,
-            "core": {k: v.copy() for k, v in vars(core).items() if isinstance(v, np.ndarray)},
+            "core": core.get_state(),
             "carry": self._carry,
             "gen": self.gen.get_state(),
             "torch_rng": torch.get_rng_state(),
@@ -382,10 +382,10 @@ class EDPFTrainer:
         self.optim.load_state_dict(ckpt["optim"])
         self.regulator.load_state_dict(ckpt["regulator"])
         self.iteration, self.frames = ckpt["iteration"], ckpt["frames"]
-        core = self.env.core
-        for k, v in ckpt["core"].items():
-            getattr(core, k)[...] = v
-        core._seeded = True
+        try:
+            self.env.core.set_state(ckpt["core"])
+        except ValueError as err:  # a checkpoint of an older simulator or other deck settings
+            raise CheckpointError(f"{path}: {err}") from err
         self.env._started = True
         self._carry = ckpt["carry"]
         self.gen.set_state(ckpt["gen"])

@@ -146,6 +146,14 @@ class DeckConfig:
             raise DeckConfigError(f"request_window must be >= 1 step, got {self.request_window}")
         if self.request_lead[0] < 0:
             raise DeckConfigError(f"request_lead must be >= 0, got {self.request_lead}")
+        shortest = self.request_lead[0] + self.request_window[0]
+        if shortest > self.max_cycles:
+            raise DeckConfigError(
+                f"max_cycles={self.max_cycles} holds no request: the shortest one (request_lead[0] "
+                f"+ request_window[0] = {shortest} steps) must close inside the episode, so none "
+                f"would ever be issued; use max_cycles >= {shortest} or shorter request_window / "
+                "request_lead"
+            )
         if self.obstacle_duration[0] < 1:
             raise DeckConfigError(f"obstacle_duration must be >= 1, got {self.obstacle_duration}")
         if self.disturbance not in DISTURBANCES:

@@ -59,7 +59,17 @@ from embodied_envs.deck.rewards import (
     event_weights,
     predict_paths,
 )
-from embodied_envs.deck.rng import deck_seeds, next_int, next_uniform
+from embodied_envs.deck.rng import (
+    REQUEST_DRAWS,
+    STREAM_HANDLING,
+    STREAM_REQUEST,
+    STREAM_SLIP,
+    STREAM_SPAWN,
+    deck_seeds,
+    draw_int,
+    draw_uniform,
+    episode_key,
+)
 from embodied_envs.typechecks import is_int
 
 # numba's OpenMP layer spin-waits: on a machine whose cores are busy with anything else (a
@@ -188,11 +198,16 @@ def kernel_params(cfg: DeckConfig) -> tuple[np.ndarray, np.ndarray]:
 
 # ============================================================================ kernels
 @njit(cache=True)
-def _issue_request(b, k, t_now, req_active, req_amount, req_rem, req_open, req_due, rng, ip, stats):
-    """Maybe issue a new request at aircraft ``k`` (its slot is empty) after step ``t_now``."""
-    amount = next_int(rng, b, ip[IP_AMT_LO], ip[IP_AMT_HI])
-    lead = next_int(rng, b, ip[IP_LEAD_LO], ip[IP_LEAD_HI])
-    window = next_int(rng, b, ip[IP_WIN_LO], ip[IP_WIN_HI])
+def _issue_request(b, k, t_now, req_active, req_amount, req_rem, req_open, req_due, key, ip, stats):
+    """Maybe issue a new request at aircraft ``k`` (its slot is empty) after step ``t_now``.
+
+    Its parameters are the draws addressed ``(t_now, STREAM_REQUEST, 4k + 1..3)``: aircraft k's
+    request of step t is the same in every episode with this key, whoever delivered what before.
+    """
+    q = REQUEST_DRAWS * k
+    amount = draw_int(key[b], t_now, STREAM_REQUEST, q + 1, ip[IP_AMT_LO], ip[IP_AMT_HI])
+    lead = draw_int(key[b], t_now, STREAM_REQUEST, q + 2, ip[IP_LEAD_LO], ip[IP_LEAD_HI])
+    window = draw_int(key[b], t_now, STREAM_REQUEST, q + 3, ip[IP_WIN_LO], ip[IP_WIN_HI])
     t_open = t_now + 1 + lead
     t_due = t_open + window - 1
     if t_due > ip[IP_MAX_CYCLES] - 1:
@@ -228,15 +243,22 @@ def potential(b, i, pos, load, req_active, req_rem, req_due, now, dist_supply, d
 @njit(cache=True)
 def reset_deck(
     b, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount, req_rem,
-    req_open, req_due, t, rng, spawn, occ, scratch, ip, stats, cum_reward, events, cong, rewards,
+    req_open, req_due, t, root, episode, key, spawn, occ, cnt, blocked, tgt, pred, scratch, ip,
+    stats, cum_reward, events, cong, rewards, shaping, phi,
 ):  # fmt: skip
-    """Start a new episode on deck ``b`` (agents on distinct random spawn cells, no load)."""
+    """Start a new episode on deck ``b`` (agents on distinct random spawn cells, no load).
+
+    Every array of the deck, scratch ones included, is rewritten: nothing of an earlier episode
+    survives a reset (a reused core equals a fresh one seeded alike).
+    """
     n = pos.shape[1]
     n_spawn = spawn.shape[0]
+    key[b] = episode_key(root[b], episode[b])
+    episode[b] += 1
     for s in range(n_spawn):
         scratch[b, s] = s
     for i in range(n):  # partial Fisher-Yates: N distinct spawn cells
-        j = next_int(rng, b, i, n_spawn - 1)
+        j = draw_int(key[b], -1, STREAM_SPAWN, i, i, n_spawn - 1)
         tmp = scratch[b, i]
         scratch[b, i] = scratch[b, j]
         scratch[b, j] = tmp
@@ -253,24 +275,33 @@ def reset_deck(
         cum_reward[b, i] = 0.0
         cong[b, i] = 0.0
         rewards[b, i] = 0.0
+        shaping[b, i] = 0.0
+        phi[b, i] = 0.0
+        blocked[b, i] = 0
         for e in range(NUM_EVENTS):
             events[b, i, e] = 0
     dyn[b, :, :] = 0
     obst[b, :, :] = 0
     occ[b, :, :] = -1
+    cnt[b, :, :] = 0
+    tgt[b, :, :] = 0
+    pred[b, :, :, :] = 0
     stats[b, :] = 0
     t[b] = 0
     for k in range(req_active.shape[1]):
         req_active[b, k] = 0
+        req_amount[b, k] = 0
         req_rem[b, k] = 0
+        req_open[b, k] = 0
+        req_due[b, k] = 0
         if ip[IP_INITIAL_REQUESTS]:
-            _issue_request(b, k, -1, req_active, req_amount, req_rem, req_open, req_due, rng, ip, stats)
+            _issue_request(b, k, -1, req_active, req_amount, req_rem, req_open, req_due, key, ip, stats)
 
 
 @njit(cache=True)
 def step_deck(
     b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
-    req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
+    req_rem, req_open, req_due, t, key, static, walkable_floor, is_supply, target_id, occ, cnt,
     blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
     shaping, phi,
 ):  # fmt: skip
@@ -321,7 +352,7 @@ def step_deck(
         elif a == 4:
             dc = 1
         if (dr != 0 or dc != 0) and p_slip > 0.0:
-            if next_uniform(rng, b) < p_slip:
+            if draw_uniform(key[b], now, STREAM_SLIP, i) < p_slip:
                 dr = downhill
                 dc = 0
                 stats[b, ST_SLIPS] += 1
@@ -412,18 +443,19 @@ def step_deck(
                 events[b, i, EV_ERROR] = 1
                 stats[b, ST_ERROR] += 1
                 continue
-            if p_fail > 0.0 and next_uniform(rng, b) < p_fail:
+            if p_fail > 0.0 and draw_uniform(key[b], now, STREAM_HANDLING, i) < p_fail:
                 stats[b, ST_HANDLING_FAIL] += 1
                 continue
             before = load[b, i]
             after = before + ip[IP_QUANTUM]
-            if after > cap:
+            overload = after > cap
+            if overload:
                 after = cap
                 events[b, i, EV_OVERLOAD] = 1
                 stats[b, ST_OVERLOAD] += 1
             load[b, i] = after
             stats[b, ST_DRAWN] += after - before
-            if before <= eff_level < after:
+            if before <= eff_level < after and not overload:  # an overload is never efficient
                 events[b, i, EV_EFFICIENT] = 1
                 stats[b, ST_EFFICIENT] += 1
         else:
@@ -438,7 +470,7 @@ def step_deck(
                 events[b, i, EV_ERROR] = 1
                 stats[b, ST_ERROR] += 1
                 continue
-            if p_fail > 0.0 and next_uniform(rng, b) < p_fail:
+            if p_fail > 0.0 and draw_uniform(key[b], now, STREAM_HANDLING, i) < p_fail:
                 stats[b, ST_HANDLING_FAIL] += 1
                 continue
             d = min(load[b, i], req_rem[b, k])
@@ -462,8 +494,9 @@ def step_deck(
         for i in range(n):
             events[b, i, EV_TIMEOUT] = n_timeouts
     for k in range(req_active.shape[1]):
-        if req_active[b, k] == 0 and next_uniform(rng, b) < fp[FP_REQUEST_RATE]:
-            _issue_request(b, k, now, req_active, req_amount, req_rem, req_open, req_due, rng, ip, stats)
+        arrival = draw_uniform(key[b], now, STREAM_REQUEST, REQUEST_DRAWS * k)
+        if req_active[b, k] == 0 and arrival < fp[FP_REQUEST_RATE]:
+            _issue_request(b, k, now, req_active, req_amount, req_rem, req_open, req_due, key, ip, stats)
 
     # ---- 5. congestion and rewards
     if ip[IP_CONGESTION]:
@@ -495,7 +528,7 @@ def step_deck(
     t[b] = now + 1
     if ip[IP_OBSTACLES]:
         update_obstacles(
-            b, rng, dyn, obst, walkable_floor, occ, fp[FP_OBSTACLE_RATE], ip[IP_DUR_LO], ip[IP_DUR_HI]
+            b, key, now, dyn, obst, walkable_floor, occ, fp[FP_OBSTACLE_RATE], ip[IP_DUR_LO], ip[IP_DUR_HI]
         )
     for i in range(n):
         occ[b, pos[b, i, 0], pos[b, i, 1]] = -1
@@ -504,7 +537,7 @@ def step_deck(
 @njit(cache=True, parallel=True)
 def _step_batch_parallel(
     active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
-    req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
+    req_rem, req_open, req_due, t, key, static, walkable_floor, is_supply, target_id, occ, cnt,
     blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
     shaping, phi,
 ):  # fmt: skip
@@ -512,7 +545,7 @@ def _step_batch_parallel(
         if active[b]:
             step_deck(
                 b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
-                req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
+                req_amount, req_rem, req_open, req_due, t, key, static, walkable_floor, is_supply,
                 target_id, occ, cnt, blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
                 cum_reward, dist_supply, dist_target, shaping, phi,
             )  # fmt: skip
@@ -521,7 +554,7 @@ def _step_batch_parallel(
 @njit(cache=True)
 def _step_batch_serial(
     active, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
-    req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply, target_id, occ, cnt,
+    req_rem, req_open, req_due, t, key, static, walkable_floor, is_supply, target_id, occ, cnt,
     blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats, cum_reward, dist_supply, dist_target,
     shaping, phi,
 ):  # fmt: skip
@@ -529,7 +562,7 @@ def _step_batch_serial(
         if active[b]:
             step_deck(
                 b, actions, pos, prev, load, last_move, signal, hist, dyn, obst, req_active,
-                req_amount, req_rem, req_open, req_due, t, rng, static, walkable_floor, is_supply,
+                req_amount, req_rem, req_open, req_due, t, key, static, walkable_floor, is_supply,
                 target_id, occ, cnt, blocked, tgt, pred, ip, fp, weights, events, cong, rewards, stats,
                 cum_reward, dist_supply, dist_target, shaping, phi,
             )  # fmt: skip
@@ -538,14 +571,15 @@ def _step_batch_serial(
 @njit(cache=True)
 def _reset_batch(
     which, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount, req_rem,
-    req_open, req_due, t, rng, spawn, occ, scratch, ip, stats, cum_reward, events, cong, rewards,
+    req_open, req_due, t, root, episode, key, spawn, occ, cnt, blocked, tgt, pred, scratch, ip,
+    stats, cum_reward, events, cong, rewards, shaping, phi,
 ):  # fmt: skip
     for b in range(pos.shape[0]):
         if which[b]:
             reset_deck(
                 b, pos, prev, load, last_move, signal, hist, dyn, obst, req_active, req_amount,
-                req_rem, req_open, req_due, t, rng, spawn, occ, scratch, ip, stats, cum_reward,
-                events, cong, rewards,
+                req_rem, req_open, req_due, t, root, episode, key, spawn, occ, cnt, blocked, tgt,
+                pred, scratch, ip, stats, cum_reward, events, cong, rewards, shaping, phi,
             )  # fmt: skip
 
 
@@ -618,7 +652,9 @@ class DeckCore:
         self.req_open = np.zeros((b, a), np.int32)
         self.req_due = np.zeros((b, a), np.int32)
         self.t = np.zeros(b, np.int32)
-        self.rng = np.zeros(b, np.uint64)
+        self.seed_root = np.zeros(b, np.uint64)  # per-deck root of the random draws (seed, b)
+        self.episode_count = np.zeros(b, np.int64)  # episodes started since the last seed
+        self.episode_key = np.zeros(b, np.uint64)  # key of the running episode's draws
         self.occ = np.full((b, h, w), -1, np.int32)
         self.cnt = np.zeros((b, h, w), np.int32)
         self.blocked = np.zeros((b, n), np.uint8)
@@ -639,9 +675,7 @@ class DeckCore:
         self.view = np.zeros((b, n, cfg.frame_stack, NUM_CHANNELS, side, side), np.float32)
         self.proprio = np.zeros((b, n, NUM_PROPRIO), np.float32)
         self._mask = np.zeros((b, n, 8), np.uint8)
-        self.grid_pred = np.zeros((b, h, w), np.float32)
-        self.grid_past = np.zeros((b, h, w), np.float32)
-        self.state_dim = state_size(h, w, n, a)
+        self.state_dim = state_size(h, w, n, a, self.num_past_steps, cfg.max_dynamic_obstacles)
         self._state = np.zeros((b, self.state_dim), np.float32)
         self.supply_cells = np.ascontiguousarray(self.layout.supply_cells, dtype=np.int32)
         self.target_cells = np.ascontiguousarray(self.layout.target_cells, dtype=np.int32)
@@ -652,16 +686,23 @@ class DeckCore:
         """N, the number of robots on each deck."""
         return self.cfg.num_agents
 
+    @property
+    def num_past_steps(self) -> int:
+        """Past positions per robot in :meth:`state` (beta_l - 1: what the congestion term reads)."""
+        return max(0, self.cfg.congestion_beta_l - 1)
+
     def seed(self, seed: int | None) -> None:
         """Reseed every deck's random stream (deck ``b`` gets stream ``(seed, b)``)."""
-        self.rng[:] = deck_seeds(seed, self.num_envs)
+        self.seed_root[:] = deck_seeds(seed, self.num_envs)
+        self.episode_count[:] = 0
         self._seeded = True
 
     def reset(self, seed: int | None = None, which: np.ndarray | None = None) -> None:
         """Start new episodes on all decks, or on the decks where ``which`` is True.
 
-        With ``seed`` the streams are reseeded first; without it each deck continues its own
-        stream, so automatic partial resets stay reproducible.
+        With ``seed`` every deck is reseeded first (its next episode is episode 0 of the seed);
+        without it each deck starts its next episode of the seed, so automatic partial resets
+        stay reproducible (see :mod:`embodied_envs.deck.rng`).
         """
         if seed is not None or not self._seeded:
             self.seed(seed)
@@ -669,10 +710,12 @@ class DeckCore:
         _reset_batch(
             mask, self.pos, self.prev, self.load, self.last_move, self.signal, self.hist,
             self.dyn, self.obst, self.req_active, self.req_amount, self.req_rem, self.req_open,
-            self.req_due, self.t, self.rng, self.spawn, self.occ, self.scratch, self.ip,
-            self.stats, self.cum_reward, self.events, self.congestion, self.rewards,
+            self.req_due, self.t, self.seed_root, self.episode_count, self.episode_key,
+            self.spawn, self.occ, self.cnt, self.blocked, self.tgt, self.pred, self.scratch,
+            self.ip, self.stats, self.cum_reward, self.events, self.congestion, self.rewards,
+            self.shaping, self._phi,
         )  # fmt: skip
-        self.shaping[mask] = 0.0
+        self._state[mask] = 0.0
         self.observe(which=mask, fresh=mask)
 
     def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> None:
@@ -689,7 +732,7 @@ class DeckCore:
         kernel(
             mask, acts, self.pos, self.prev, self.load, self.last_move, self.signal, self.hist,
             self.dyn, self.obst, self.req_active, self.req_amount, self.req_rem, self.req_open,
-            self.req_due, self.t, self.rng, self.static, self.walkable_floor, self.is_supply,
+            self.req_due, self.t, self.episode_key, self.static, self.walkable_floor, self.is_supply,
             self.target_id, self.occ, self.cnt, self.blocked, self.tgt, self.pred, self.ip, self.fp,
             self.weights, self.events, self.congestion, self.rewards, self.stats,
             self.cum_reward, self.dist_supply, self.dist_target, self.shaping, self._phi,
@@ -708,7 +751,7 @@ class DeckCore:
             self.pos, self.load, self.last_move, self.signal, self.hist, self.dyn,
             self.req_active, self.req_rem, self.req_open, self.req_due, self.t, self.static,
             self.is_supply, self.target_id, self.supply_cells, self.target_cells, self.occ,
-            self.grid_pred, self.grid_past, self.pred, cfg.capacity, cfg.congestion_beta_l,
+            self.pred, cfg.capacity, cfg.congestion_beta_l,
             cfg.congestion_beta_h, self.fp[FP_AMPLITUDE], self.fp[FP_OMEGA], self.fp[FP_DT],
             cfg.view_radius, self.view, self.proprio, self._mask,
         )  # fmt: skip
@@ -723,24 +766,69 @@ class DeckCore:
         cfg = self.cfg
         kernel = state_batch_parallel if self.num_envs >= PARALLEL_MIN_DECKS else state_batch_serial
         kernel(
-            self.pos, self.load, self.last_move, self.signal, self.dyn, self.req_active,
-            self.req_rem, self.req_open, self.req_due, self.t, self.static, self.is_supply,
-            self.target_cells, cfg.capacity, max(1, cfg.request_lead[1] + 1),
-            max(1, cfg.request_lead[1] + cfg.request_window[1]), cfg.max_cycles,
-            self.fp[FP_AMPLITUDE], self.fp[FP_OMEGA], self.fp[FP_DT], self._state,
+            self.pos, self.load, self.last_move, self.signal, self.hist, self.num_past_steps,
+            self.dyn, self.obst, self.req_active, self.req_rem, self.req_open, self.req_due, self.t,
+            self.static, self.is_supply, self.target_cells, cfg.capacity, cfg.request_amount[1],
+            max(1, cfg.request_lead[1] + 1), max(1, cfg.request_lead[1] + cfg.request_window[1]),
+            cfg.max_cycles, cfg.obstacle_duration[1], self.fp[FP_AMPLITUDE], self.fp[FP_OMEGA],
+            self.fp[FP_DT], self._state,
         )  # fmt: skip
         return self._state.copy()
 
+    #: The arrays that make up the simulation (everything else is a scratch buffer rewritten
+    #: before it is read, or a constant of the layout and config).
+    STATE_ARRAYS = (
+        "pos", "prev", "load", "last_move", "signal", "hist", "dyn", "obst", "req_active",
+        "req_amount", "req_rem", "req_open", "req_due", "t", "seed_root", "episode_count",
+        "episode_key", "events", "congestion", "shaping", "rewards", "cum_reward", "stats",
+        "view", "proprio", "_mask",
+    )  # fmt: skip
+
+    def get_state(self) -> dict[str, Any]:
+        """A snapshot of every deck (copies): :meth:`set_state` on a core built with the same
+        settings continues exactly from here (checkpoints, branching rollouts)."""
+        snap: dict[str, Any] = {name: getattr(self, name).copy() for name in self.STATE_ARRAYS}
+        snap["seeded"] = self._seeded
+        return snap
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot in place.
+
+        Raises:
+            ValueError: when an array is missing or its shape or dtype differs (a snapshot of a
+                core with other settings).
+        """
+        missing = [name for name in (*self.STATE_ARRAYS, "seeded") if name not in state]
+        if missing:
+            raise ValueError(f"deck state snapshot lacks {missing}; take it with get_state()")
+        for name in self.STATE_ARRAYS:
+            mine, theirs = getattr(self, name), np.asarray(state[name])
+            if mine.shape != theirs.shape or mine.dtype != theirs.dtype:
+                raise ValueError(
+                    f"deck state snapshot: {name} is {theirs.dtype}{theirs.shape}, this core has "
+                    f"{mine.dtype}{mine.shape}; restore it into a core built with the same settings"
+                )
+        for name in self.STATE_ARRAYS:
+            getattr(self, name)[...] = state[name]
+        self._seeded = bool(state["seeded"])
+
     def check_actions(self, actions: Any) -> np.ndarray:
-        """Validate and convert ``actions`` to a contiguous ``(B, N)`` int64 array."""
+        """Validate and convert ``actions`` to a contiguous ``(B, N)`` int64 array.
+
+        The shape must be ``(B, N)``; a single deck also takes ``(N,)``. Any other shape is an
+        error, even one with B * N entries: reshaping a transposed ``(N, B)`` array would hand
+        each robot another robot's action without a word.
+        """
         acts = np.asarray(actions)
         expected = (self.num_envs, self.num_agents)
         if acts.shape != expected:
-            if acts.size == self.num_envs * self.num_agents and acts.ndim <= 3:
+            if self.num_envs == 1 and acts.shape == (self.num_agents,):
                 acts = acts.reshape(expected)
             else:
+                single = " (or (num_agents,) for one deck)" if self.num_envs == 1 else ""
                 raise ValueError(
-                    f"actions must have shape (num_envs, num_agents) = {expected}, got {acts.shape}"
+                    f"actions must have shape (num_envs, num_agents) = {expected}{single}, "
+                    f"got {acts.shape}"
                 )
         if not np.issubdtype(acts.dtype, np.integer):
             if np.issubdtype(acts.dtype, np.floating) and np.all(np.mod(acts, 1) == 0):
@@ -761,7 +849,13 @@ class DeckCore:
         return self.t >= self.cfg.max_cycles
 
     def episode_metrics(self) -> dict[str, np.ndarray]:
-        """Running episode metrics per deck: success rate, rewards, collisions, deliveries, ..."""
+        """Running episode metrics per deck: success rate, rewards, collisions, deliveries, ...
+
+        Collisions come in two units: ``collisions_agent`` / ``collisions`` count blocked
+        robot-steps (a head-on conflict of two robots counts 2), ``collision_events_agent`` /
+        ``collision_events`` count conflicts (a contested cell or a swapping pair in one step
+        counts 1; an obstacle collision is one robot and one event).
+        """
         st = self.stats
         issued = st[:, ST_ISSUED]
         resolved = st[:, ST_SUCCESS] + st[:, ST_TIMEOUT]
@@ -769,6 +863,7 @@ class DeckCore:
         out["success_rate"] = np.where(issued > 0, st[:, ST_SUCCESS] / np.maximum(issued, 1), np.nan)
         out["requests_open"] = issued - resolved
         out["collisions"] = st[:, ST_COLL_AGENT] + st[:, ST_COLL_OBST]
+        out["collision_events"] = st[:, ST_CONFLICTS] + st[:, ST_COLL_OBST]
         out["cumulative_reward_mean"] = self.cum_reward.mean(axis=1)
         out["cumulative_reward"] = self.cum_reward.copy()
         out["ammo_carried"] = self.load.sum(axis=1)

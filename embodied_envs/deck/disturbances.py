@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from embodied_envs.deck.rng import next_int, next_uniform
+from embodied_envs.deck.rng import STREAM_OBSTACLE, draw_int, draw_uniform
 
 
 @njit(cache=True, inline="always")
@@ -36,10 +36,15 @@ def roll_rate(t: int, amplitude: float, omega: float, dt: float) -> float:
     return amplitude * omega * math.cos(omega * t * dt)
 
 
+#: Cells tried per spawn (rejection sampling); a crowded deck may skip a spawn.
+SPAWN_ATTEMPTS = 32
+
+
 @njit(cache=True)
 def update_obstacles(
     b: int,
-    rng: np.ndarray,
+    key: np.ndarray,
+    t: int,
     dyn: np.ndarray,
     obst: np.ndarray,
     walkable_floor: np.ndarray,
@@ -51,7 +56,9 @@ def update_obstacles(
     """Age deck ``b``'s dynamic obstacles by one step, clear the expired, maybe spawn one.
 
     ``obst[b, m] = (row, col, ttl)`` with ``ttl == 0`` for an empty slot; ``dyn[b]`` is the
-    matching boolean grid; ``occ[b]`` holds the agent index per cell (-1 where empty).
+    matching boolean grid; ``occ[b]`` holds the agent index per cell (-1 where empty). The draws
+    are addressed by step ``t`` (see :mod:`embodied_envs.deck.rng`), so the candidate cells of a
+    step are the same whatever the robots did; only a robot standing on one can veto it.
     """
     n_slots = obst.shape[1]
     free_slot = -1
@@ -60,19 +67,22 @@ def update_obstacles(
             obst[b, m, 2] -= 1
             if obst[b, m, 2] == 0:
                 dyn[b, obst[b, m, 0], obst[b, m, 1]] = 0
+                obst[b, m, 0] = 0
+                obst[b, m, 1] = 0
         if obst[b, m, 2] == 0 and free_slot < 0:
             free_slot = m
     if free_slot < 0 or n_slots == 0:
         return
-    if next_uniform(rng, b) >= rate:
+    k = key[b]
+    if draw_uniform(k, t, STREAM_OBSTACLE, 0) >= rate:
         return
     h, w = walkable_floor.shape
-    for _ in range(32):  # rejection sampling; a crowded deck may skip a spawn
-        r = next_int(rng, b, 0, h - 1)
-        c = next_int(rng, b, 0, w - 1)
+    for m in range(SPAWN_ATTEMPTS):
+        r = draw_int(k, t, STREAM_OBSTACLE, 2 + 2 * m, 0, h - 1)
+        c = draw_int(k, t, STREAM_OBSTACLE, 3 + 2 * m, 0, w - 1)
         if walkable_floor[r, c] and occ[b, r, c] < 0 and dyn[b, r, c] == 0:
             obst[b, free_slot, 0] = r
             obst[b, free_slot, 1] = c
-            obst[b, free_slot, 2] = next_int(rng, b, dur_lo, dur_hi)
+            obst[b, free_slot, 2] = draw_int(k, t, STREAM_OBSTACLE, 1, dur_lo, dur_hi)
             dyn[b, r, c] = 1
             return

@@ -22,8 +22,8 @@ VIEW_CHANNELS = (
     "supply",  # ammunition supply points
     "aircraft",  # aircraft service points
     "open_request",  # service points with an open request: fraction of its window left
-    "predicted_occupancy",  # other robots' predicted cells over the next beta_h steps / beta_h
-    "recent_occupancy",  # other robots' recorded cells over the last beta_l steps / beta_l
+    "predicted_occupancy",  # visible robots' predicted cells over the next beta_h steps / beta_h
+    "recent_occupancy",  # visible robots' recorded cells over the last beta_l steps / beta_l
     "signal",  # robots that signalled last step
 )
 NUM_CHANNELS = len(VIEW_CHANNELS)
@@ -57,18 +57,29 @@ STATE_GRID_CHANNELS = (
     "agent_load",
 )
 AGENT_FIELDS = ("row", "col", "load_fraction", "last_move", "signal")
+#: Per robot and past step (t-1 ... t-(beta_l-1)): what the congestion term's past part reads.
+PAST_FIELDS = ("row", "col")
 REQUEST_FIELDS = ("active", "open", "remaining", "time_to_open", "time_to_due")
+#: Per sudden-obstacle slot: the obstacle and the steps it has left.
+OBSTACLE_FIELDS = ("active", "row", "col", "steps_left")
 
 
-def state_size(h: int, w: int, n: int, a: int) -> int:
-    """Length of the flat global state vector."""
-    return len(STATE_GRID_CHANNELS) * h * w + len(AGENT_FIELDS) * n + len(REQUEST_FIELDS) * a + 3
+def state_size(h: int, w: int, n: int, a: int, n_past: int = 0, n_obstacles: int = 0) -> int:
+    """Length of the flat global state vector (``n_past`` = beta_l - 1 recorded past steps)."""
+    return (
+        len(STATE_GRID_CHANNELS) * h * w
+        + len(AGENT_FIELDS) * n
+        + len(PAST_FIELDS) * n_past * n
+        + len(REQUEST_FIELDS) * a
+        + len(OBSTACLE_FIELDS) * n_obstacles
+        + 3
+    )
 
 
 @njit(cache=True)
 def _observe_deck(
     b, pos, load, last_move, signal, hist, dyn, req_active, req_rem, req_open, req_due, t,
-    static, is_supply, target_id, supply_cells, target_cells, occ, grid_pred, grid_past, pred,
+    static, is_supply, target_id, supply_cells, target_cells, occ, pred,
     ip_cap, beta_l, beta_h, amplitude, omega, dt, radius, view, proprio, mask,
 ):  # fmt: skip
     n = pos.shape[1]
@@ -80,17 +91,11 @@ def _observe_deck(
     for i in range(n):
         for k in range(k_new):
             view[b, i, k] = view[b, i, k + 1]
-    # per-deck helper grids: agents, predicted and recent occupancy
+    # per-deck helpers: who stands where, everyone's predicted path
     for i in range(n):
         occ[b, pos[b, i, 0], pos[b, i, 1]] = i
     if beta_h > 0:
         predict_paths(b, pos, last_move, static, beta_h, pred[b])
-        for k in range(beta_h):
-            for i in range(n):
-                grid_pred[b, pred[b, k, i, 0], pred[b, k, i, 1]] += 1.0
-    for k in range(beta_l):
-        for i in range(n):
-            grid_past[b, hist[b, k, i, 0], hist[b, k, i, 1]] += 1.0
     inv_h = 1.0 / beta_h if beta_h > 0 else 0.0
     inv_l = 1.0 / beta_l if beta_l > 0 else 0.0
     theta = roll_angle(now, amplitude, omega, dt)
@@ -119,20 +124,24 @@ def _observe_deck(
                 if k >= 0 and req_active[b, k] and req_open[b, k] <= now <= req_due[b, k]:
                     urgency = (req_due[b, k] - now + 1) / (req_due[b, k] - req_open[b, k] + 1)
                 v[5, y, x] = urgency
-                v[6, y, x] = grid_pred[b, r, c] * inv_h
-                v[7, y, x] = grid_past[b, r, c] * inv_l
+                v[6, y, x] = 0.0
+                v[7, y, x] = 0.0
                 v[8, y, x] = 1.0 if (j >= 0 and j != i and signal[b, j]) else 0.0
-        # remove the agent's own contributions to the occupancy channels
-        for k in range(beta_h):
-            y = pred[b, k, i, 0] - pr + radius
-            x = pred[b, k, i, 1] - pc + radius
-            if 0 <= y < size and 0 <= x < size:
-                v[6, y, x] -= inv_h
-        for k in range(beta_l):
-            y = hist[b, k, i, 0] - pr + radius
-            x = hist[b, k, i, 1] - pc + radius
-            if 0 <= y < size and 0 <= x < size:
-                v[7, y, x] -= inv_l
+        # occupancy channels: only the robots the agent sees (inside its window) contribute,
+        # their predicted and recorded cells clipped to the window
+        for j in range(n):
+            if j == i or abs(pos[b, j, 0] - pr) > radius or abs(pos[b, j, 1] - pc) > radius:
+                continue
+            for k in range(beta_h):
+                y = pred[b, k, j, 0] - pr + radius
+                x = pred[b, k, j, 1] - pc + radius
+                if 0 <= y < size and 0 <= x < size:
+                    v[6, y, x] += inv_h
+            for k in range(beta_l):
+                y = hist[b, k, j, 0] - pr + radius
+                x = hist[b, k, j, 1] - pc + radius
+                if 0 <= y < size and 0 <= x < size:
+                    v[7, y, x] += inv_l
         # proprioception
         p = proprio[b, i]
         p[0] = load[b, i] / ip_cap
@@ -193,15 +202,8 @@ def _observe_deck(
             )
             else 0
         )
-    # clear the helper grids
-    for i in range(n):
+    for i in range(n):  # occ is all -1 between calls
         occ[b, pos[b, i, 0], pos[b, i, 1]] = -1
-    for k in range(beta_h):
-        for i in range(n):
-            grid_pred[b, pred[b, k, i, 0], pred[b, k, i, 1]] = 0.0
-    for k in range(beta_l):
-        for i in range(n):
-            grid_past[b, hist[b, k, i, 0], hist[b, k, i, 1]] = 0.0
 
 
 @njit(cache=True)
@@ -215,9 +217,9 @@ def _fill_stack(b, view):
 
 @njit(cache=True)
 def _state_deck(
-    b, pos, load, last_move, signal, dyn, req_active, req_rem, req_open, req_due, t,
-    static, is_supply, target_cells, ip_cap, max_lead, max_window, max_cycles, amplitude, omega,
-    dt, out,
+    b, pos, load, last_move, signal, hist, n_past, dyn, obst, req_active, req_rem, req_open,
+    req_due, t, static, is_supply, target_cells, ip_cap, amount_norm, max_lead, max_window,
+    max_cycles, max_ttl, amplitude, omega, dt, out,
 ):  # fmt: skip
     n = pos.shape[1]
     h, w = static.shape
@@ -237,27 +239,41 @@ def _state_deck(
         if req_active[b, k]:
             if req_open[b, k] <= now <= req_due[b, k]:
                 s[4 * hw + q] = (req_due[b, k] - now + 1) / (req_due[b, k] - req_open[b, k] + 1)
-            s[5 * hw + q] = req_rem[b, k] / ip_cap
+            s[5 * hw + q] = req_rem[b, k] / amount_norm
     for i in range(n):
         q = pos[b, i, 0] * w + pos[b, i, 1]
         s[6 * hw + q] = 1.0
         s[7 * hw + q] = load[b, i] / ip_cap
     o = 8 * hw
+    row_norm = 1.0 / max(1, h - 1)
+    col_norm = 1.0 / max(1, w - 1)
     for i in range(n):
-        s[o] = pos[b, i, 0] / max(1, h - 1)
-        s[o + 1] = pos[b, i, 1] / max(1, w - 1)
+        s[o] = pos[b, i, 0] * row_norm
+        s[o + 1] = pos[b, i, 1] * col_norm
         s[o + 2] = load[b, i] / ip_cap
         s[o + 3] = last_move[b, i] / 4.0
         s[o + 4] = signal[b, i]
         o += 5
+    for k in range(n_past):  # hist[b, k] is the position k + 1 steps ago
+        for i in range(n):
+            s[o] = hist[b, k, i, 0] * row_norm
+            s[o + 1] = hist[b, k, i, 1] * col_norm
+            o += 2
     for k in range(target_cells.shape[0]):
         act = req_active[b, k]
         s[o] = act
         s[o + 1] = 1.0 if (act and req_open[b, k] <= now <= req_due[b, k]) else 0.0
-        s[o + 2] = req_rem[b, k] / ip_cap if act else 0.0
+        s[o + 2] = req_rem[b, k] / amount_norm if act else 0.0
         s[o + 3] = max(0, req_open[b, k] - now) / max_lead if act else 0.0
         s[o + 4] = max(0, req_due[b, k] - now) / max_window if act else 0.0
         o += 5
+    for m in range(obst.shape[1]):
+        live = obst[b, m, 2] > 0
+        s[o] = 1.0 if live else 0.0
+        s[o + 1] = obst[b, m, 0] * row_norm if live else 0.0
+        s[o + 2] = obst[b, m, 1] * col_norm if live else 0.0
+        s[o + 3] = obst[b, m, 2] / max_ttl if live else 0.0
+        o += 4
     s[o] = roll_angle(now, amplitude, omega, dt) / amplitude if amplitude > 0 else 0.0
     s[o + 1] = (
         roll_rate(now, amplitude, omega, dt) / (amplitude * omega)
@@ -270,7 +286,7 @@ def _state_deck(
 @njit(cache=True, parallel=True)
 def observe_batch_parallel(
     which, fresh, pos, load, last_move, signal, hist, dyn, req_active, req_rem, req_open, req_due,
-    t, static, is_supply, target_id, supply_cells, target_cells, occ, grid_pred, grid_past, pred,
+    t, static, is_supply, target_id, supply_cells, target_cells, occ, pred,
     ip_cap, beta_l, beta_h, amplitude, omega, dt, radius, view, proprio, mask,
 ):  # fmt: skip
     """Observations of the decks where ``which``; ``fresh`` decks get a repeated frame stack."""
@@ -279,7 +295,7 @@ def observe_batch_parallel(
             _observe_deck(
                 b, pos, load, last_move, signal, hist, dyn, req_active, req_rem, req_open,
                 req_due, t, static, is_supply, target_id, supply_cells, target_cells, occ,
-                grid_pred, grid_past, pred, ip_cap, beta_l, beta_h, amplitude, omega, dt, radius,
+                pred, ip_cap, beta_l, beta_h, amplitude, omega, dt, radius,
                 view, proprio, mask,
             )  # fmt: skip
             if fresh[b]:
@@ -289,7 +305,7 @@ def observe_batch_parallel(
 @njit(cache=True)
 def observe_batch_serial(
     which, fresh, pos, load, last_move, signal, hist, dyn, req_active, req_rem, req_open, req_due,
-    t, static, is_supply, target_id, supply_cells, target_cells, occ, grid_pred, grid_past, pred,
+    t, static, is_supply, target_id, supply_cells, target_cells, occ, pred,
     ip_cap, beta_l, beta_h, amplitude, omega, dt, radius, view, proprio, mask,
 ):  # fmt: skip
     """Serial twin of :func:`observe_batch_parallel` for a handful of decks."""
@@ -298,7 +314,7 @@ def observe_batch_serial(
             _observe_deck(
                 b, pos, load, last_move, signal, hist, dyn, req_active, req_rem, req_open,
                 req_due, t, static, is_supply, target_id, supply_cells, target_cells, occ,
-                grid_pred, grid_past, pred, ip_cap, beta_l, beta_h, amplitude, omega, dt, radius,
+                pred, ip_cap, beta_l, beta_h, amplitude, omega, dt, radius,
                 view, proprio, mask,
             )  # fmt: skip
             if fresh[b]:
@@ -307,27 +323,29 @@ def observe_batch_serial(
 
 @njit(cache=True, parallel=True)
 def state_batch_parallel(
-    pos, load, last_move, signal, dyn, req_active, req_rem, req_open, req_due, t, static,
-    is_supply, target_cells, ip_cap, max_lead, max_window, max_cycles, amplitude, omega, dt, out,
+    pos, load, last_move, signal, hist, n_past, dyn, obst, req_active, req_rem, req_open, req_due,
+    t, static, is_supply, target_cells, ip_cap, amount_norm, max_lead, max_window, max_cycles,
+    max_ttl, amplitude, omega, dt, out,
 ):  # fmt: skip
     """Global state vectors of every deck."""
     for b in prange(pos.shape[0]):
         _state_deck(
-            b, pos, load, last_move, signal, dyn, req_active, req_rem, req_open, req_due, t,
-            static, is_supply, target_cells, ip_cap, max_lead, max_window, max_cycles, amplitude,
-            omega, dt, out,
+            b, pos, load, last_move, signal, hist, n_past, dyn, obst, req_active, req_rem,
+            req_open, req_due, t, static, is_supply, target_cells, ip_cap, amount_norm, max_lead,
+            max_window, max_cycles, max_ttl, amplitude, omega, dt, out,
         )  # fmt: skip
 
 
 @njit(cache=True)
 def state_batch_serial(
-    pos, load, last_move, signal, dyn, req_active, req_rem, req_open, req_due, t, static,
-    is_supply, target_cells, ip_cap, max_lead, max_window, max_cycles, amplitude, omega, dt, out,
+    pos, load, last_move, signal, hist, n_past, dyn, obst, req_active, req_rem, req_open, req_due,
+    t, static, is_supply, target_cells, ip_cap, amount_norm, max_lead, max_window, max_cycles,
+    max_ttl, amplitude, omega, dt, out,
 ):  # fmt: skip
     """Serial twin of :func:`state_batch_parallel`."""
     for b in range(pos.shape[0]):
         _state_deck(
-            b, pos, load, last_move, signal, dyn, req_active, req_rem, req_open, req_due, t,
-            static, is_supply, target_cells, ip_cap, max_lead, max_window, max_cycles, amplitude,
-            omega, dt, out,
+            b, pos, load, last_move, signal, hist, n_past, dyn, obst, req_active, req_rem,
+            req_open, req_due, t, static, is_supply, target_cells, ip_cap, amount_norm, max_lead,
+            max_window, max_cycles, max_ttl, amplitude, omega, dt, out,
         )  # fmt: skip

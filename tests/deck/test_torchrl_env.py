@@ -9,7 +9,6 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from embodied_envs.deck.config import DeckConfigError
-from embodied_envs.deck.rng import deck_seeds
 from embodied_envs.deck.torchrl_env import (
     EPISODE_METRICS,
     DeckSwarmTorchEnv,
@@ -154,7 +153,7 @@ def test_partial_reset_only_resets_the_marked_decks():
         td = env.rand_step(td)
         td = td["next"]
     before = td.clone()
-    rng_before = env.core.rng.copy()
+    key_before = env.core.episode_key.copy()
     which = torch.tensor([True, False, True, False])
     # as in TorchRL's auto-reset, the input carries the current data plus the "_reset" mask;
     # TorchRL takes the entries of the decks that are not reset from it
@@ -165,10 +164,10 @@ def test_partial_reset_only_resets_the_marked_decks():
             out["agents", "observation", "view"][b], before["agents", "observation", "view"][b]
         )
         assert torch.equal(out["state"][b], before["state"][b])
-        assert env.core.rng[b] == rng_before[b]
-    # the reset decks continued their own stream instead of being reseeded
-    fresh = deck_seeds(7, B)
-    assert env.core.rng[0] != fresh[0] and env.core.rng[0] != rng_before[0]
+        assert env.core.episode_key[b] == key_before[b]
+    # the reset decks started their next episode of the seed instead of being reseeded
+    assert env.core.episode_count.tolist() == [2, 1, 2, 1]
+    assert env.core.episode_key[0] != key_before[0]
     assert not bool(out["done"].any())
     for b in (0, 2):  # the reset decks start a new episode: the env output is the core's state
         assert torch.equal(out["state"][b], torch.from_numpy(env.core.state()[b]))
