@@ -4,8 +4,9 @@
 #   fixed_lambda_1: lambda fixed at 1, no diversity loss (deck_main_quick's "unconstrained" column);
 #   no_congestion:  EDPF-BDR, D_target = 2, with the env's congestion reward term off.
 # Cell ids are config hashes, so the full and fixed_lambda_1 cells are the same cells as
-# deck_main_quick's (their JSON was copied from there); only no_congestion was trained here
-# (~3.5 / 6 / 12 min a cell on one core at N = 2 / 4 / 8):
+# deck_main_quick's: copy their JSON from results/deck_main_quick/cells/ into this sweep's cells/
+# to skip them under --resume; then only no_congestion trains (~3.5 / 6 / 12 min a cell on one
+# core at N = 2 / 4 / 8):
 #   embodied sweep --conf-file experiments/deck_ablations_quick.yml --max-concurrent 1 --resume
 #   embodied report results/deck_ablations_quick
 # deck_ablations.yml is the same grid at 500k frames a cell, N in {4, 8}; its variants have the same

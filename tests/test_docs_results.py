@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -13,8 +14,8 @@ from embodied_algos.residual_sac.robustness import summary_table
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT_PAGES = sorted((ROOT / "docs").glob("results_*.md"))
-#: every page that embeds generated tables: the result pages, and others that quote them
-PAGES = sorted(p for p in (ROOT / "docs").glob("*.md") if p in RESULT_PAGES or "<!-- BEGIN " in p.read_text())
+#: every page that embeds generated tables (docs/results_deck.md embeds none until the deck reruns)
+PAGES = sorted(p for p in (ROOT / "docs").glob("*.md") if re.search(r"^<!-- BEGIN ", p.read_text(), re.M))
 
 
 def _load_script(rel: str):
@@ -40,6 +41,18 @@ def test_block_parser_and_embedding(tmp_path):
 
 def test_the_results_pages_exist():
     assert {"results_insertion.md", "results_deck.md"} <= {p.name for p in RESULT_PAGES}
+    assert ROOT / "docs" / "results_insertion.md" in PAGES  # the insertion tables are embedded
+
+
+LINK = re.compile(r"\]\((?!https?://|#)(?P<target>[^)#\s]+)(?:#[^)]*)?\)")
+
+
+@pytest.mark.parametrize("page", [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))],
+                         ids=lambda p: p.name)
+def test_relative_links_resolve(page):
+    """No page links to a file that is not there (e.g. a withdrawn result tree)."""
+    missing = [m["target"] for m in LINK.finditer(page.read_text()) if not (page.parent / m["target"]).exists()]
+    assert not missing, f"{page.name} links to missing files: {missing}"
 
 
 @pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
@@ -117,15 +130,6 @@ def test_deck_reference_table_equals_the_rollout_json():
     folder = ROOT / "results" / "deck_reference"
     assert (folder / "table.md").read_text() == reference.reference_table(folder)
     assert (folder / "table.md").read_text().count("\n") >= 3
-
-
-def test_deck_behaviour_tables_equal_their_json():
-    from embodied_algos.edpf_bdr.behaviour import behaviour_table
-
-    found = sorted((ROOT / "results").glob("deck_behaviour*/behaviour.json"))
-    assert found
-    for path in found:
-        assert (path.parent / "table.md").read_text() == behaviour_table(json.loads(path.read_text()))
 
 
 def test_best_vs_last_table_equals_the_cell_and_eval_json():
