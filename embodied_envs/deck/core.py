@@ -14,6 +14,12 @@ no Python code runs per deck or per agent. The rules it implements are the ones 
 5. congestion term (and the optional shaping term), rewards = events @ weights + congestion
    + shaping;
 6. time advances, dynamic obstacles age, clear and appear.
+
+State and scratch: :attr:`DeckCore.STATE_ARRAYS` is the simulation; everything else per deck is a
+scratch buffer (``occ`` all -1 and ``cnt`` all 0 between calls, ``blocked``/``tgt``/``pred``
+rewritten before they are read). A scratch value that survives its step is a hidden obstacle
+(the bug fixed in f7365ad), so :func:`reset_deck` rewrites them too and the tests check a reused
+core against a fresh one.
 """
 
 from __future__ import annotations
