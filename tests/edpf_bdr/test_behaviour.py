@@ -18,7 +18,7 @@ from embodied_algos.edpf_bdr.config import EDPFConfig
 from embodied_algos.edpf_bdr.trainer import EDPFTrainer
 
 TINY = dict(num_envs=4, rollout_len=8, n_epochs=1, minibatch_size=16, diversity_batch=8, lstm_hidden=16,
-            feature_dim=16, shared_hidden=32, critic_hidden=32, env_kwargs={"num_agents": 3, "max_cycles": 15})  # fmt: skip
+            feature_dim=16, shared_hidden=32, critic_hidden=32, env_kwargs={"num_agents": 3, "max_cycles": 15, "request_window": (5, 10), "request_lead": (0, 2)})  # fmt: skip
 
 
 def test_js_divergence_hand_cases():

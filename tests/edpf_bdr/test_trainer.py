@@ -15,7 +15,7 @@ from embodied_algos.edpf_bdr.trainer import EDPFTrainer
 
 TINY = dict(num_envs=4, rollout_len=8, n_epochs=2, minibatch_size=16, diversity_batch=8,
             lstm_hidden=16, feature_dim=16, shared_hidden=32, critic_hidden=32, checkpoint_every=1,
-            env_kwargs={"num_agents": 2, "max_cycles": 12})  # fmt: skip
+            env_kwargs={"num_agents": 2, "max_cycles": 12, "request_window": (4, 8), "request_lead": (0, 2)})  # fmt: skip
 
 
 def _rows(run_dir):
@@ -75,7 +75,7 @@ def test_target_mode_tracks_diversity_and_kl_stays_bounded(tmp_path):
 def test_cli_train_eval_export(tmp_path):
     params = [f"{k}:{v}" for k, v in TINY.items() if k != "env_kwargs"]
     rc = main(["train", "--algo", "edpf_bdr", "-n", "64", "--seed", "1", "--log-folder", str(tmp_path),
-               "--env-kwargs", "num_agents:2", "max_cycles:12", "-params", *params, "--no-progress"])  # fmt: skip
+               "--env-kwargs", "num_agents:2", "max_cycles:12", "request_window:(4,8)", "request_lead:(0,2)", "-params", *params, "--no-progress"])  # fmt: skip
     assert rc == 0
     run = tmp_path / "edpf_bdr" / "DeckSwarm-v0_1"
     assert (run / "checkpoint.pt").is_file() and (run / "progress.csv").is_file()
