@@ -3,7 +3,7 @@
 Subcommands (flags follow rl_zoo3's spelling)::
 
     embodied rollout --env embodied_envs/DeckSwarm-v0 [--env-kwargs k:v ...] [--episodes K]
-                     [--policy random|heuristic] [--seed S] [--video PATH] [--json PATH]
+                     [--policy random|heuristic|planner] [--seed S] [--video PATH] [--json PATH]
     embodied train --algo edpf_bdr|mappo|qmix|ippo --env embodied_envs/DeckSwarm-v0
                    [--conf-file zoo_configs/edpf_bdr.yml] [-n FRAMES] [--seed S]
                    [--log-folder logs] [--env-kwargs k:v ...] [-params k:v ...] [--resume RUN_DIR]
@@ -18,7 +18,8 @@ Subcommands (flags follow rl_zoo3's spelling)::
                    [--only AXIS=LABEL[,LABEL]] [--dry-run]
     embodied report results/NAME
 
-``rollout`` runs a scripted or random policy, prints the episode metrics and writes a GIF/MP4.
+``rollout`` runs a scripted (heuristic, planner) or random policy, prints the episode metrics and
+writes a GIF/MP4.
 ``train`` writes a run folder ``<log-folder>/<algo>/<EnvName>_<k>``; ``eval`` reports success rate,
 reward and collisions with 95 % confidence intervals and writes them to ``<run>/eval.json``.
 Any ``--algo`` that is not a deck algorithm (``residual_sac``, ``sac``, ``tqc``, ...) is trained by
@@ -41,7 +42,7 @@ import numpy as np
 from embodied_algos import DECK_ALGOS
 from embodied_envs.registration import DECK_ENV_ID
 
-POLICIES = ("random", "heuristic")
+POLICIES = ("random", "heuristic", "planner")
 INSERTION_EVAL_ALGOS = ("residual_sac", "sac", "planner")
 #: subcommands handed over to rl_zoo3 with their flags untouched
 ZOO_SCRIPTS = {"enjoy": "enjoy", "record-video": "record_video"}
@@ -70,7 +71,9 @@ def _build_parser() -> argparse.ArgumentParser:
         description="embodied-rl: roll out, train, evaluate and export agents for embodied robots",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    ro = sub.add_parser("rollout", help="run a random or heuristic policy and report metrics")
+    ro = sub.add_parser(
+        "rollout", help="run a random, heuristic or planner policy and report metrics"
+    )
     ro.add_argument("--env", default=DECK_ENV_ID, help=f"env id (default {DECK_ENV_ID})")
     ro.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     ro.add_argument("--episodes", "-n", type=int, default=3, help="episodes to run (default 3)")
@@ -346,7 +349,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
-    """``embodied rollout``: episodes of a random or heuristic policy on the deck."""
+    """``embodied rollout``: episodes of a random, heuristic or planner policy on the deck."""
     from embodied_envs.deck.rollout import run_deck_rollout
 
     if args.env != DECK_ENV_ID:

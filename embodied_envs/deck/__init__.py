@@ -5,6 +5,7 @@
   (``embodied_envs/DeckSwarm-v0``);
 * :class:`DeckSwarmTorchEnv` — native TorchRL ``EnvBase`` over B decks;
 * :class:`HeuristicPolicy` — a greedy scripted baseline;
+* :class:`PlannerPolicy` — the centralised expert reference planner (collision-free);
 * :func:`load_layout` / :func:`parse_map` — built-in layouts and the text map format.
 
 The rules are written down in ``docs/deck_swarm.md``.
@@ -16,6 +17,7 @@ from embodied_envs.deck.heuristic import HeuristicPolicy
 from embodied_envs.deck.layout import BUILTIN_LAYOUTS, Layout, MapError, load_layout, parse_map
 from embodied_envs.deck.observations import PROPRIO_FIELDS, VIEW_CHANNELS
 from embodied_envs.deck.parallel_env import DeckSwarmParallelEnv
+from embodied_envs.deck.planner import PlannerPolicy
 from embodied_envs.deck.rewards import EVENT_NAMES
 from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
@@ -34,6 +36,7 @@ __all__ = [
     "HeuristicPolicy",
     "Layout",
     "MapError",
+    "PlannerPolicy",
     "load_layout",
     "parse_map",
 ]

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from embodied_envs.deck.core import DeckCore
 from embodied_envs.deck.heuristic import HeuristicPolicy
+from embodied_envs.deck.planner import PlannerPolicy
 from embodied_envs.deck.render import render_deck
 
 SUMMARY_KEYS = (
@@ -48,13 +49,15 @@ def run_deck_rollout(
     core = DeckCore(num_envs=1, **env_kwargs)
     if policy == "heuristic":
         act = HeuristicPolicy(core, seed=seed)
+    elif policy == "planner":
+        act = PlannerPolicy(core, seed=seed)
     elif policy == "random":
         rng = np.random.default_rng(seed)
 
         def act() -> np.ndarray:
             return random_valid_actions(core, rng)
     else:
-        raise ValueError(f"policy must be 'random' or 'heuristic', got {policy!r}")
+        raise ValueError(f"policy must be 'random', 'heuristic' or 'planner', got {policy!r}")
     results, frames = [], []
     total = episodes * core.cfg.max_cycles
     with tqdm(total=total, disable=not progress, desc=f"{policy} rollout", unit="step") as bar:

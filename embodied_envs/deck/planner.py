@@ -1,0 +1,713 @@
+"""An expert reference planner for the deck: centralised, full-state, collision-free.
+
+Every step, for every deck, from scratch (nothing is carried over but a few tie-breaking and
+fairness counters):
+
+1. **Tasks** (earliest deadline first). Requests are taken in order of ``t_due``; each is covered
+   by the robots that can finish it soonest: a loaded robot drives to the service point, an empty
+   (or topping-up) robot goes through the supply point that makes its round trip shortest. A
+   request's *need* is its remaining amount minus what the robots already given to it carry or
+   will fetch, so several robots may share one request. A robot is only given a request it can
+   finish inside ``[t_open, t_due]`` by its shortest-path estimate (a lower bound, so nothing
+   feasible is skipped); unloading waits for ``t_open`` (before it, unloading is an execution
+   error). Loads stop before they would overload.
+2. **Idle robots** top up to capacity at the nearest supply point (``preload``; a loaded robot
+   parked next to the aircraft answers a new request in a few steps), then park on cells chosen
+   to stay out of the way: never a supply or service point or a cell next to one, never a
+   one-lane passage, never next to another parked robot.
+3. **Moves**: PIBT (priority inheritance with backtracking, Okumura et al. 2022) over the
+   per-goal distance fields, which are recomputed with the sudden obstacles whenever they change.
+   The robot with the highest priority takes its best cell; a robot standing there inherits the
+   priority and must make room, recursively; a chain that cannot make room makes its head try the
+   next cell. The result has by construction no vertex conflict, no swap and no move into a robot
+   that stays, and robots may follow each other into vacated cells (the core allows that), so a
+   robot with no task is simply pushed out of the way when someone needs its cell. Priorities:
+   robots with a request first, then robots topping up, then idle ones; inside a class the robot
+   that has been away from its goal longest, then the most urgent (least slack). That aging is
+   what makes PIBT reach every goal in graphs where every edge lies on a cycle.
+4. **Safety filter**: the chosen moves go through the core's own conflict rules (obstacles and
+   the deck edge, swaps, iterated vertex conflicts); every move that would be blocked becomes a
+   wait. Step 3 never produces one, so without disturbances the planner never collides.
+
+Sway cannot be planned away (a slip is random) but is made cheaper. While the deck rolls, a robot
+does not drive when the cell it would slip into (one row downhill) holds a robot or is claimed by
+a move decided before (``sway_caution`` >= 1), is an obstacle or off the deck (>= 2; a robot with
+at most ``sway_slack`` steps of slack takes that risk rather than miss its deadline), or is the
+final cell of any other robot (>= 3, checked after PIBT; the robots that would follow it are held
+by the safety filter).
+
+PIBT is a one-step planner; we use it instead of a windowed space-time A* with reservations
+because replanning every step, it gets the pushing of idle robots and the following into vacated
+cells right without a separate "get out of the way" rule, it cannot deadlock the top-priority
+robot, and it costs O(N) per step. ``horizon`` bounds how long a robot may be kept off its goal
+before its aging priority saturates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from embodied_envs.deck.core import DeckCore
+
+UNREACH = 1 << 28
+#: Planner modes of a robot.
+PARK, FETCH, DELIVER, PRELOAD = 0, 1, 2, 3
+#: Kept assignments win ties: a robot keeps its request unless another is this many steps faster.
+HYSTERESIS = 2
+#: Extra steps counted per robot already heading to a supply point (spreads the queue).
+QUEUE_PENALTY = 2
+#: Below this slip probability the sway precautions are off.
+SLIP_THRESHOLD = 0.02
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+
+
+@njit(cache=True, inline="always")
+def _mix(x: np.uint64) -> np.uint64:
+    """SplitMix64 finaliser: a stateless hash, so ties break the same way in any batch."""
+    z = (x ^ (x >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True, inline="always")
+def _tie(seed: np.uint64, now: int, i: int, a: int) -> float:
+    """A pseudo-random number in [0, 1) addressed by (seed, step, agent, slot)."""
+    x = _mix(seed ^ _mix(np.uint64(now) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(i * 8 + a)))
+    return float(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def _bfs(goal, nb, dyn, field, queue):
+    """Step distances to ``goal`` over the walkable cells (``nb``) that hold no sudden obstacle."""
+    field[:] = UNREACH
+    field[goal] = 0
+    queue[0] = goal
+    head, tail = 0, 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        du = field[u] + 1
+        for a in range(4):
+            v = nb[u, a]
+            if v >= 0 and dyn[v] == 0 and field[v] > du:
+                field[v] = du
+                queue[tail] = v
+                tail += 1
+
+
+@njit(cache=True)
+def safety_filter(cell, tgt, occ, nb, dyn):
+    """Turn every move the core would block into a wait, in place; return how many there were.
+
+    ``cell[i]`` / ``tgt[i]``: agent i's cell and intended next cell (flat ``r * W + c``),
+    ``occ``: agent per cell (-1 where empty), ``nb``: walkable neighbours, ``dyn``: sudden
+    obstacles (flat). The core's order (docs/deck_swarm.md, "One step"): a move off the deck or into
+    an obstacle is blocked; then swaps block both; then every move into a cell that another agent
+    also ends up in is blocked, iterated, so the followers of a blocked agent are blocked too.
+    """
+    n = cell.shape[0]
+    hw = nb.shape[0]
+    blocked = 0
+    for i in range(n):
+        v = tgt[i]
+        if v != cell[i]:
+            ok = False
+            for a in range(4):
+                if nb[cell[i], a] == v:
+                    ok = dyn[v] == 0
+            if not ok:
+                tgt[i] = cell[i]
+                blocked += 1
+    for i in range(n):  # swaps
+        v = tgt[i]
+        if v == cell[i]:
+            continue
+        j = occ[v]
+        if j >= 0 and j != i and tgt[j] == cell[i]:
+            tgt[i] = cell[i]
+            tgt[j] = cell[j]
+            blocked += 2
+    claims = np.zeros(hw, np.int64)
+    again = True
+    while again:  # vertex conflicts, iterated like the core
+        again = False
+        for i in range(n):
+            claims[tgt[i]] += 1
+        for i in range(n):
+            if tgt[i] != cell[i] and claims[tgt[i]] > 1:
+                cell_i = tgt[i]
+                tgt[i] = -2 - cell_i  # mark, restore below
+        for i in range(n):
+            v = tgt[i] if tgt[i] >= 0 else -2 - tgt[i]
+            claims[v] = 0
+        for i in range(n):
+            if tgt[i] < 0:
+                tgt[i] = cell[i]
+                blocked += 1
+                again = True
+    return blocked
+
+
+@njit(cache=True)
+def _plan_deck(
+    b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
+    park_ok, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
+    seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
+    last_t, out, n_filtered, n_sway, sway_slack,
+):  # fmt: skip
+    """Actions of deck ``b`` (the module docstring describes the four stages)."""
+    n = pos.shape[1]
+    hw = nb.shape[0]
+    n_air = req_active.shape[1]
+    now = t[b]
+    dynb = dyn[b]
+    # ---- 0. a new episode (or a jump in time) forgets the counters
+    if now != last_t[b] and now != last_t[b] + 1:
+        age[b, :] = 0
+        prev_task[b, :] = -1
+        park_goal[b, :] = -1
+    fresh = now != last_t[b]
+    last_t[b] = now
+
+    # ---- 1. distance fields to supply and service points, with the sudden obstacles
+    changed = fields_valid[b] == 0
+    if not changed:
+        for v in range(hw):
+            if dynb[v] != dyn_prev[b, v]:
+                changed = True
+                break
+    queue = np.empty(hw, np.int32)
+    if changed:
+        for g in range(goal_cells.shape[0]):
+            _bfs(goal_cells[g], nb, dynb, fields[b, g], queue)
+        for v in range(hw):
+            dyn_prev[b, v] = dynb[v]
+        fields_valid[b] = 1
+        park_field_goal[b, :] = -1
+
+    cell = np.empty(n, np.int64)
+    occ = np.full(hw, -1, np.int64)
+    for i in range(n):
+        cell[i] = pos[b, i, 0] * w + pos[b, i, 1]
+        occ[cell[i]] = i
+
+    # ---- 2. earliest-deadline-first assignment
+    mode = np.zeros(n, np.int64)
+    task = np.full(n, -1, np.int64)
+    gsel = np.full(n, -1, np.int64)  # index into goal_cells / fields for FETCH, DELIVER, PRELOAD
+    slack = np.full(n, 1 << 20, np.int64)
+    need = np.zeros(n_air, np.int64)
+    keys = np.full(n_air, np.inf)
+    for k in range(n_air):
+        if req_active[b, k] and req_rem[b, k] > 0 and req_due[b, k] >= now:
+            need[k] = req_rem[b, k]
+            keys[k] = req_due[b, k] + 1e-3 * req_open[b, k]
+    order_k = np.argsort(keys)
+    heading = np.zeros(n_supply, np.int64)  # robots sent to each supply point
+    for kk in range(n_air):
+        k = order_k[kk]
+        if need[k] <= 0:
+            break  # the rest have keys = inf
+        f_t = n_supply + k
+        t_open = req_open[b, k]
+        t_due = req_due[b, k]
+        while need[k] > 0:
+            best_i = -1
+            best_score = np.inf
+            best_amt = 0
+            best_s = -1
+            best_ready = 0
+            for i in range(n):
+                if task[i] >= 0:
+                    continue
+                li = load[b, i]
+                ci = cell[i]
+                bonus = HYSTERESIS if prev_task[b, i] == k else 0
+                if li > 0:  # drive there now
+                    d = fields[b, f_t, ci]
+                    if d < UNREACH:
+                        ready = max(now + d, t_open)
+                        if ready <= t_due:
+                            amt = min(li, need[k])
+                            score = (ready - bonus) * 64.0 - amt  # ties: the bigger share
+                            if score < best_score:
+                                best_score, best_i, best_amt, best_s, best_ready = (
+                                    score, i, amt, -1, ready
+                                )
+                if li + quantum <= capacity or li == 0:  # via a supply point
+                    # the most it can carry without an overload (one overloading load if q > C)
+                    fill = capacity
+                    if li + quantum <= capacity:
+                        fill = li + quantum * ((capacity - li) // quantum)
+                    want = min(need[k], fill)
+                    if want > li:
+                        n_loads = (want - li + quantum - 1) // quantum
+                        for s in range(n_supply):
+                            d1 = fields[b, s, ci]
+                            d2 = fields[b, f_t, goal_cells[s]]
+                            if d1 >= UNREACH or d2 >= UNREACH:
+                                continue
+                            ready = max(now + d1 + n_loads + d2, t_open)
+                            if ready > t_due:
+                                continue
+                            score = (ready + QUEUE_PENALTY * heading[s] - bonus) * 64.0 - want
+                            if score < best_score:
+                                best_score, best_i, best_amt, best_s, best_ready = (
+                                    score, i, want, s, ready
+                                )
+            if best_i < 0:
+                break  # nobody can make it in time: leave it rather than waste a robot
+            task[best_i] = k
+            slack[best_i] = t_due - best_ready
+            need[k] -= best_amt
+            if best_s >= 0:
+                mode[best_i] = FETCH
+                gsel[best_i] = best_s
+                heading[best_s] += 1
+            else:
+                mode[best_i] = DELIVER
+                gsel[best_i] = f_t
+
+    # ---- 3. idle robots: top up, or park out of the way
+    for i in range(n):
+        if task[i] >= 0:
+            continue
+        li = load[b, i]
+        if preload and li < capacity and (li + quantum <= capacity or li == 0):
+            best_s = -1
+            best_d = UNREACH
+            for s in range(n_supply):
+                d = fields[b, s, cell[i]]
+                if d < UNREACH and d + QUEUE_PENALTY * heading[s] < best_d:
+                    best_d = d + QUEUE_PENALTY * heading[s]
+                    best_s = s
+            if best_s >= 0:
+                mode[i] = PRELOAD
+                gsel[i] = best_s
+                heading[best_s] += 1
+                continue
+        mode[i] = PARK
+    # parking cells: keep the previous one while still good, else the best free one
+    h_cells = hw // w
+    taken = np.zeros(hw, np.uint8)  # cells no new parking goal may use (spacing)
+    goal = np.empty(n, np.int64)
+    for rep in range(2):
+        for i in range(n):
+            if mode[i] != PARK:
+                continue
+            g = park_goal[b, i]
+            if rep == 0:
+                if g < 0 or not park_ok[g] or dynb[g] or taken[g]:
+                    park_goal[b, i] = -1
+                    continue
+            else:
+                if g >= 0:
+                    continue
+                best_c = -1
+                best_v = np.inf
+                ri, ci_ = pos[b, i, 0], pos[b, i, 1]
+                loaded = load[b, i] > 0
+                for c in range(hw):
+                    if not park_ok[c] or dynb[c] or taken[c] or comp[c] != comp[cell[i]]:
+                        continue
+                    rr = c // w
+                    cc = c - rr * w
+                    v = abs(rr - ri) + abs(cc - ci_)
+                    if loaded:
+                        v += near_target[c]
+                    if occ[c] >= 0 and occ[c] != i:
+                        v += 3
+                    if v < best_v:
+                        best_v = v
+                        best_c = c
+                if best_c < 0:
+                    best_c = cell[i]  # nowhere to go: stay
+                g = best_c
+                park_goal[b, i] = g
+            rr = g // w
+            cc = g - rr * w
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    r2 = rr + dr
+                    c2 = cc + dc
+                    if 0 <= r2 < h_cells and 0 <= c2 < w:
+                        taken[r2 * w + c2] = 1
+    for i in range(n):
+        if mode[i] == PARK:
+            goal[i] = park_goal[b, i]
+            if park_field_goal[b, i] != goal[i]:
+                _bfs(goal[i], nb, dynb, park_field[b, i], queue)
+                park_field_goal[b, i] = goal[i]
+        else:
+            goal[i] = goal_cells[gsel[i]]
+
+    # ---- 4. load / unload here, or decide to drive
+    act = np.full(n, -1, np.int64)  # -1: drive (PIBT decides), else the fixed action
+    for i in range(n):
+        ci = cell[i]
+        li = load[b, i]
+        if ci != goal[i]:
+            continue
+        if mode[i] == DELIVER:
+            if now >= req_open[b, task[i]]:
+                act[i] = 6
+        elif mode[i] == FETCH or mode[i] == PRELOAD:
+            if li + quantum <= capacity or li == 0:
+                act[i] = 5
+    # a robot with a delivery that happens to stand on a supply point tops up if it can afford it
+    for i in range(n):
+        if act[i] < 0 and mode[i] == DELIVER and load[b, i] + quantum <= capacity:
+            for s in range(n_supply):
+                if goal_cells[s] == cell[i]:
+                    d2 = fields[b, gsel[i], cell[i]]
+                    if max(now + 1 + d2, req_open[b, task[i]]) <= req_due[b, task[i]] - 2:
+                        act[i] = 5
+    # ---- 5. priorities
+    prio = np.empty(n)
+    seed_u = np.uint64(seed)
+    for i in range(n):
+        cls = 0.0
+        if mode[i] == FETCH or mode[i] == DELIVER:
+            cls = 2.0
+        elif mode[i] == PRELOAD:
+            cls = 1.0
+        urg = max(0.0, 60.0 - slack[i]) / 60.0 if task[i] >= 0 else 0.0
+        prio[i] = cls * 1e6 + min(age[b, i], horizon) * 4.0 + urg * 2.0 + _tie(seed_u, now, i, 7)
+    order = np.argsort(-prio)
+
+    # ---- 6. PIBT
+    q_to = np.full(n, -1, np.int64)
+    occ_to = np.full(hw, -1, np.int64)
+    for i in range(n):
+        if act[i] >= 0:  # loading / unloading robots hold their cell
+            q_to[i] = cell[i]
+            occ_to[cell[i]] = i
+    cand = np.empty((n, 5), np.int64)
+    ncand = np.zeros(n, np.int64)
+    cidx = np.zeros(n, np.int64)
+    parent = np.full(n, -1, np.int64)
+    stack = np.empty(n, np.int64)
+    inh = np.empty(n, np.int64)  # slack inherited along a push chain
+    ckey = np.empty(5)
+    sway = caution > 0 and p_slip > SLIP_THRESHOLD
+    down_a = 1 if downhill > 0 else 0  # nb slot of the downhill cell (1 = down, 0 = up)
+    for oi in range(n):
+        root = order[oi]
+        if q_to[root] >= 0:
+            continue
+        sp = 0
+        stack[0] = root
+        parent[root] = -1
+        inh[root] = slack[root]
+        new_frame = True
+        ret = -1
+        while sp >= 0:
+            i = stack[sp]
+            if new_frame:  # candidate cells of i, best first
+                new_frame = False
+                ci = cell[i]
+                m = 0
+                for a in range(5):
+                    v = ci if a == 4 else nb[ci, a]
+                    if v < 0 or dynb[v]:
+                        continue
+                    if sway and a < 4 and a != down_a and inh[i] > sway_slack:
+                        sc = nb[ci, down_a]
+                        if sc >= 0 and (occ[sc] >= 0 or occ_to[sc] >= 0):
+                            continue
+                        if caution >= 2 and (sc < 0 or dynb[sc]):
+                            continue
+                    if mode[i] == PARK:
+                        d = park_field[b, i, v]
+                    else:
+                        d = fields[b, gsel[i], v]
+                    busy = 1.0 if (occ[v] >= 0 and occ[v] != i) else 0.0
+                    key = min(d, UNREACH) * 8.0 + busy * 2.0 + _tie(seed_u, now, i, a)
+                    j = m
+                    while j > 0 and ckey[j - 1] > key:  # insertion sort, at most 5
+                        ckey[j] = ckey[j - 1]
+                        cand[i, j] = cand[i, j - 1]
+                        j -= 1
+                    ckey[j] = key
+                    cand[i, j] = v
+                    m += 1
+                ncand[i] = m
+                cidx[i] = 0
+            if ret == 1:  # a child made room: i's claim stands
+                sp -= 1
+                continue
+            if ret == 0:  # a child could not make room: try i's next cell
+                cidx[i] += 1
+            ret = -1
+            done = False
+            while cidx[i] < ncand[i]:
+                v = cand[i, cidx[i]]
+                p = parent[i]
+                if occ_to[v] >= 0 or (p >= 0 and v == cell[p]):
+                    cidx[i] += 1
+                    continue
+                q_to[i] = v
+                occ_to[v] = i
+                k = occ[v]
+                if k >= 0 and k != i and q_to[k] < 0:
+                    parent[k] = i
+                    inh[k] = min(slack[k], inh[i])  # a pushed robot is as urgent as its pusher
+                    sp += 1
+                    stack[sp] = k
+                    new_frame = True
+                else:
+                    ret = 1
+                    sp -= 1
+                done = True
+                break
+            if not done:  # nowhere to go: stay, and tell the parent
+                q_to[i] = cell[i]
+                occ_to[cell[i]] = i
+                ret = 0
+                sp -= 1
+
+    # ---- 7. actions, then the safety filter (the core's conflict rules, blocked -> wait)
+    tgt = np.empty(n, np.int64)
+    for i in range(n):
+        tgt[i] = q_to[i]
+    if sway and caution >= 3:  # do not drive where a slip would run into another robot's cell
+        final = np.full(hw, -1, np.int64)
+        for i in range(n):
+            final[tgt[i]] = i
+        for i in range(n):
+            if tgt[i] != cell[i] and tgt[i] != nb[cell[i], down_a] and inh[i] > sway_slack:
+                sc = nb[cell[i], down_a]
+                if sc >= 0 and final[sc] >= 0 and final[sc] != i:
+                    tgt[i] = cell[i]
+                    n_sway[b] += 1
+    n_filtered[b] += safety_filter(cell, tgt, occ, nb, dynb)
+    for i in range(n):
+        v = tgt[i]
+        if v == cell[i]:
+            out[b, i] = act[i] if act[i] >= 0 else 0
+        else:
+            for a in range(4):
+                if nb[cell[i], a] == v:
+                    out[b, i] = a + 1
+
+    # ---- 8. counters for the next step
+    if fresh:
+        for i in range(n):
+            if cell[i] == goal[i]:
+                age[b, i] = 0
+            else:
+                age[b, i] += 1
+            prev_task[b, i] = task[i]
+
+
+@njit(cache=True, parallel=True)
+def _plan_batch_parallel(
+    pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
+    park_ok, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
+    seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
+    last_t, out, n_filtered, n_sway, sway_slack,
+):  # fmt: skip
+    for b in prange(pos.shape[0]):
+        _plan_deck(
+            b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells,
+            n_supply, park_ok, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
+            caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
+            park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _plan_batch_serial(
+    pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
+    park_ok, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
+    seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
+    last_t, out, n_filtered, n_sway, sway_slack,
+):  # fmt: skip
+    for b in range(pos.shape[0]):
+        _plan_deck(
+            b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells,
+            n_supply, park_ok, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
+            caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
+            park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
+        )  # fmt: skip
+
+
+# ============================================================================ static analysis
+def _neighbours(static: np.ndarray) -> np.ndarray:
+    """``(H*W, 4)``: the walkable neighbour per move (up, down, left, right), -1 if none."""
+    h, w = static.shape
+    nb = np.full((h * w, 4), -1, np.int32)
+    for r in range(h):
+        for c in range(w):
+            if static[r, c]:
+                continue
+            for a, (dr, dc) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
+                r2, c2 = r + dr, c + dc
+                if 0 <= r2 < h and 0 <= c2 < w and not static[r2, c2]:
+                    nb[r * w + c, a] = r2 * w + c2
+    return nb
+
+
+def _components(nb: np.ndarray, walkable: np.ndarray) -> np.ndarray:
+    """Connected-component label of every walkable cell (-1 for obstacles)."""
+    comp = np.full(len(nb), -1, np.int32)
+    label = 0
+    for s in range(len(nb)):
+        if not walkable[s] or comp[s] >= 0:
+            continue
+        comp[s] = label
+        stack = [s]
+        while stack:
+            u = stack.pop()
+            for v in nb[u]:
+                if v >= 0 and comp[v] < 0:
+                    comp[v] = label
+                    stack.append(v)
+        label += 1
+    return comp
+
+
+def _passage(free: np.ndarray, r: int, c: int) -> bool:
+    """True if a robot parked on (r, c) would cut its neighbours apart locally (a one-lane cell).
+
+    The walkable 4-neighbours of the cell must all be joined through the walkable ring of its
+    8 neighbours; a corridor cell (two opposite neighbours only) or a cell in a gap fails.
+    """
+    h, w = free.shape
+    ring = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
+    ok = [0 <= r + dr < h and 0 <= c + dc < w and bool(free[r + dr, c + dc]) for dr, dc in ring]
+    if sum(ok[0::2]) == 0:
+        return True  # an isolated cell
+    # count runs of walkable ring cells that contain a 4-neighbour (even ring index)
+    start = next((k for k in range(8) if not ok[k]), None)
+    if start is None:
+        return False  # the whole ring is free
+    runs = 0
+    in_run = False
+    has_n4 = False
+    for step in range(1, 9):
+        k = (start + step) % 8
+        if ok[k]:
+            if not in_run:
+                in_run, has_n4 = True, False
+            has_n4 = has_n4 or k % 2 == 0
+        elif in_run:
+            runs += int(has_n4)
+            in_run = False
+    if in_run:
+        runs += int(has_n4)
+    return runs > 1
+
+
+def parking_cells(core: DeckCore) -> np.ndarray:
+    """``(H, W)`` bool: cells where an idle robot may park (see the module docstring)."""
+    lay = core.layout
+    free = ~lay.static_obstacle
+    h, w = free.shape
+    special = np.zeros((h, w), bool)
+    for r, c in np.concatenate([lay.supply_cells, lay.target_cells]):
+        special[r, c] = True
+    near = special.copy()  # the points and their 4-neighbours
+    near[1:] |= special[:-1]
+    near[:-1] |= special[1:]
+    near[:, 1:] |= special[:, :-1]
+    near[:, :-1] |= special[:, 1:]
+    ok = free & ~near
+    for r in range(h):
+        for c in range(w):
+            if ok[r, c] and _passage(free, r, c):
+                ok[r, c] = False
+    return ok
+
+
+# ============================================================================ policy
+class PlannerPolicy:
+    """Centralised expert planner over every deck of a :class:`DeckCore` (see the module doc).
+
+    Args:
+        core: the simulator whose full state it reads (never its random streams).
+        horizon: steps after which a robot kept off its goal stops gaining priority (PIBT aging).
+        seed: seed of the tie-breaking hash (stateless: the same deck state gives the same
+            actions in any batch).
+        preload: idle robots top up to capacity and park near the aircraft.
+        sway_caution: 0 ignores sway; 1 keeps robots from driving while the cell they would slip
+            into holds a robot or is claimed; 2 also while it is an obstacle or off the deck;
+            3 also while it is any other robot's next cell.
+        sway_slack: under ``sway_caution >= 2``, a robot with at most this many steps of slack
+            drives even when its slip cell is an obstacle.
+
+    Call it for the ``(B, N)`` int64 actions of the current state. :attr:`filtered` counts, per
+    deck, the moves the safety filter turned into waits (zero without sway, where only the robots
+    behind a move held for sway are filtered), :attr:`sway_held` the moves held for sway.
+    """
+
+    def __init__(
+        self,
+        core: DeckCore,
+        horizon: int = 32,
+        seed: int | None = 0,
+        preload: bool = True,
+        sway_caution: int = 3,
+        sway_slack: int = 15,
+    ) -> None:
+        self.core = core
+        self.horizon = int(horizon)
+        self.seed = int(np.random.SeedSequence().entropy % (2**63)) if seed is None else int(seed)
+        self.preload = bool(preload)
+        self.sway_caution = int(sway_caution)
+        lay = core.layout
+        h, w = lay.shape
+        b, n = core.num_envs, core.num_agents
+        self._w = w
+        self._nb = _neighbours(lay.static_obstacle)
+        walkable = ~lay.static_obstacle.reshape(-1)
+        self._comp = _components(self._nb, walkable)
+        cells = np.concatenate([lay.supply_cells, lay.target_cells])
+        self._goal_cells = (cells[:, 0] * w + cells[:, 1]).astype(np.int64)
+        self._n_supply = len(lay.supply_cells)
+        self._park_ok = parking_cells(core).reshape(-1).astype(np.uint8)
+        near_t = np.full(h * w, UNREACH, np.int64)
+        for r, c in lay.target_cells:  # Manhattan is enough for a parking preference
+            rr, cc = np.divmod(np.arange(h * w), w)
+            near_t = np.minimum(near_t, np.abs(rr - r) + np.abs(cc - c))
+        self._near_t = near_t
+        g = len(self._goal_cells)
+        self._fields = np.zeros((b, g, h * w), np.int32)
+        self._fields_valid = np.zeros(b, np.uint8)
+        self._dyn_prev = np.zeros((b, h * w), np.uint8)
+        self._park_field = np.zeros((b, n, h * w), np.int32)
+        self._park_field_goal = np.full((b, n), -1, np.int64)
+        self._park_goal = np.full((b, n), -1, np.int64)
+        self._age = np.zeros((b, n), np.int64)
+        self._prev_task = np.full((b, n), -1, np.int64)
+        self._last_t = np.full(b, -10, np.int64)
+        self._out = np.zeros((b, n), np.int64)
+        self.filtered = np.zeros(b, np.int64)
+        self.sway_held = np.zeros(b, np.int64)
+        self.sway_slack = int(sway_slack)
+        cfg = core.cfg
+        self._amp = float(np.radians(cfg.sway_amplitude_deg)) if cfg.disturbance == "sway" else 0.0
+        self._omega = 2.0 * np.pi * cfg.sway_frequency_hz
+        self._dt = cfg.step_seconds
+        self._slip_gain = cfg.slip_gain
+
+    def __call__(self) -> np.ndarray:
+        """Actions ``(B, N)`` for the current state of every deck."""
+        c = self.core
+        theta = self._amp * np.sin(self._omega * c.t.astype(np.float64) * self._dt)
+        p_slip = np.minimum(1.0, self._slip_gain * np.abs(theta))
+        downhill = np.where(theta > 0, 1, -1).astype(np.int64)
+        kernel = _plan_batch_parallel if c.num_envs >= 16 else _plan_batch_serial
+        kernel(
+            c.pos, c.load, c.dyn.reshape(c.num_envs, -1), c.req_active, c.req_rem, c.req_open,
+            c.req_due, c.t, self._w, self._nb, self._goal_cells, self._n_supply, self._park_ok,
+            self._near_t, self._comp, c.cfg.capacity, c.cfg.load_quantum, p_slip, downhill,
+            self.sway_caution, self.preload, self.horizon, self.seed, self._fields,
+            self._fields_valid, self._dyn_prev, self._park_field, self._park_field_goal,
+            self._park_goal, self._age, self._prev_task, self._last_t, self._out, self.filtered,
+            self.sway_held, self.sway_slack,
+        )  # fmt: skip
+        return self._out.copy()
