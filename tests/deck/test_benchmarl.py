@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import math
 import pickle
 
 import pytest
@@ -15,15 +17,19 @@ from tensordict import TensorDictBase
 from torchrl.data import Categorical
 
 from embodied_envs.deck.config import DeckConfigError
-from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
+from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv, episode_metrics_at_done
 from embodied_envs.integrations.benchmarl import DeckSwarmClass, DeckSwarmTask
 
-N_AGENTS, MAX_CYCLES = 3, 25
+N_AGENTS, MAX_CYCLES = 3, 50
+#: Requests short enough that each 50-step episode issues and resolves several of them.
+REQUESTS = {"request_window": (5, 15), "request_lead": (0, 3)}
 
 
 def tiny_task() -> DeckSwarmClass:
-    """The SMALL task cut down to a few agents and short episodes."""
-    return DeckSwarmTask.SMALL.get_task(config={"num_agents": N_AGENTS, "max_cycles": MAX_CYCLES})
+    """The SMALL task cut down to a few agents and short, full episodes (requests resolve)."""
+    return DeckSwarmTask.SMALL.get_task(
+        config={"num_agents": N_AGENTS, "max_cycles": MAX_CYCLES, **REQUESTS}
+    )
 
 
 def test_task_specs_are_what_benchmarl_models_consume():
@@ -66,12 +72,15 @@ def test_task_configs_are_checked(tmp_path):
 
 
 class MaskAudit(Callback):
-    """Records, for every collected batch, whether each action was allowed by its mask."""
+    """Records, for every collected batch, whether each action was allowed by its mask, and the
+    request counts of the episodes that ended in it."""
 
     def __init__(self) -> None:
         super().__init__()
         self.valid: list[bool] = []
         self.frames = 0
+        self.ended: list[dict[str, torch.Tensor]] = []
+        self.metrics: list[dict[str, float]] = []
 
     def on_batch_collected(self, batch: TensorDictBase) -> None:
         action, mask = batch["agents", "action"], batch["agents", "action_mask"]
@@ -81,10 +90,15 @@ class MaskAudit(Callback):
         assert ("agents", "observation_flat") in batch.keys(True)
         self.valid.append(bool(mask.gather(-1, action.unsqueeze(-1)).all()))
         self.frames += batch.numel()
+        done = batch["next", "done"].reshape(-1)
+        episode = batch["next", "episode"].reshape(-1)[done]
+        self.ended.append({k: episode[k].clone() for k in episode.keys()})
+        self.metrics.append(episode_metrics_at_done(batch))
 
 
 def tiny_experiment_config(tmp_path) -> ExperimentConfig:
-    """Five collection iterations of 400 frames (4 decks x 100 steps), three evaluations (iterations 1, 2 and 4)."""
+    """Five collection iterations of 400 frames (4 decks x 100 steps: two full episodes each),
+    three evaluations (iterations 1, 2 and 4)."""
     cfg = ExperimentConfig.get_from_yaml()
     cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
     cfg.max_n_frames = 2_000
@@ -127,6 +141,18 @@ def test_benchmarl_algorithm_runs_on_the_deck(algorithm, tmp_path):
     experiment.run()
     assert experiment.total_frames == 2_000 and audit.frames == 2_000
     assert audit.valid == [True] * 5  # the policies only chose allowed actions
+    # every batch holds two full episodes per deck, which issued requests and resolved them all
+    # (delivered or timed out); their success rate is finite
+    for ended, metrics in zip(audit.ended, audit.metrics):
+        issued = ended["requests_issued"]
+        resolved = ended["requests_delivered"] + ended["requests_timed_out"]
+        assert issued.numel() == 2 * 4 and bool((issued > 0).all())
+        torch.testing.assert_close(resolved, issued)
+        assert bool(torch.isfinite(ended["success_rate"]).all())
+        assert math.isfinite(metrics["success_rate"])
+    # barely trained policies rarely deliver: their requests time out (the scripted policy's
+    # deliveries are checked in test_torchrl_env.py)
+    assert sum(float(e["requests_timed_out"].sum()) for e in audit.ended) > 0
     # BenchMARL logged the task's episode metrics and an evaluation with finite returns
     scalars = next(experiment.folder_name.glob("*/scalars"))
     for name in (
@@ -136,6 +162,12 @@ def test_benchmarl_algorithm_runs_on_the_deck(algorithm, tmp_path):
         "cumulative_reward_mean",
     ):
         assert (scalars / f"collection_deck_{name}.csv").is_file(), name
+    for name in ("success_rate", "requests_issued", "requests_timed_out"):  # logged, finite
+        with (scalars / f"collection_deck_{name}.csv").open() as f:
+            values = [float(row[-1]) for row in csv.reader(f) if row]
+        assert len(values) == 5 and all(math.isfinite(v) for v in values), (name, values)
+        if name != "success_rate":
+            assert all(v > 0 for v in values), (name, values)
     (json_file,) = experiment.folder_name.glob("*.json")
     run = json.loads(json_file.read_text())["deck_swarm"]["small"][experiment.algorithm_name][
         "seed_0"

@@ -6,23 +6,48 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs
 
+from embodied_envs.deck import HeuristicPolicy
 from embodied_envs.deck.config import DeckConfigError
+from embodied_envs.deck.core import NUM_ACTIONS
 from embodied_envs.deck.torchrl_env import (
+    _LCM_COUNTS,
     EPISODE_METRICS,
+    GROUP,
     DeckSwarmTorchEnv,
+    _nth_allowed_table,
+    _nth_allowed_torch,
     episode_metrics_at_done,
+    sample_masked_uniform,
 )
 
-B, N, T = 4, 3, 25  # decks, agents, max_cycles (short, so rollouts cross episode ends)
+B, N, T = 4, 3, 50  # decks, agents, max_cycles: full episodes, and rollouts cross their ends
+#: Requests short enough that a 50-step episode issues and resolves several of them.
+REQUESTS = {"request_window": (5, 15), "request_lead": (0, 3)}
 
 
 def make_env(**kwargs) -> DeckSwarmTorchEnv:
     """A small batched env; kwargs override the defaults."""
-    base = {"num_envs": B, "num_agents": N, "seed": 7, "max_cycles": T}
+    base = {"num_envs": B, "num_agents": N, "seed": 7, "max_cycles": T, **REQUESTS}
     base.update(kwargs)
     return DeckSwarmTorchEnv(**base)
+
+
+def heuristic_policy(env: DeckSwarmTorchEnv):
+    """A TorchRL policy (td -> td) of the greedy scripted robots, which do deliver."""
+    scripted = HeuristicPolicy(env.core, seed=0)
+
+    def policy(td: TensorDict) -> TensorDict:
+        return td.set((GROUP, "action"), torch.from_numpy(scripted()))
+
+    return policy
+
+
+def ended_episodes(td: TensorDict) -> TensorDict:
+    """``("next", "episode")`` at the steps where an episode ended, flattened: ``(episodes,)``."""
+    return td["next", "episode"][td["next", "done"].squeeze(-1)]
 
 
 def assert_td_identical(a: TensorDict, b: TensorDict) -> None:
@@ -86,8 +111,8 @@ def test_spec_shapes_match_the_core():
 
 def test_rollout_random_policy_respects_masks_and_rewards_match_events():
     env = make_env()
-    td = env.rollout(50, break_when_any_done=False)  # crosses two episode ends (T = 25)
-    assert td.batch_size == (B, 50)
+    td = env.rollout(2 * T, break_when_any_done=False)  # two full episodes per deck
+    assert td.batch_size == (B, 2 * T)
     action, mask = td["agents", "action"], td["agents", "action_mask"]
     # masks are not trivially all True, and rand_action only draws allowed actions
     assert not bool(mask.all())
@@ -125,6 +150,171 @@ def test_episode_metrics_at_episode_end():
         float(final["collisions_obstacle"].mean())
     )
     assert episode_metrics_at_done(td[:, : T - 1]) == {}  # no episode ended yet
+    # a full episode issues requests and resolves every one by its last step; random robots
+    # rarely deliver, so theirs time out, and the success rate is finite
+    ep = ended_episodes(td)
+    assert ep.batch_size == (B,)
+    assert bool((ep["requests_issued"] > 0).all())
+    assert bool((ep["requests_timed_out"] > 0).all())
+    torch.testing.assert_close(
+        ep["requests_delivered"] + ep["requests_timed_out"], ep["requests_issued"]
+    )
+    assert bool(torch.isfinite(ep["success_rate"]).all())
+    assert bool(((ep["success_rate"] >= 0) & (ep["success_rate"] <= 1)).all())
+    assert np.isfinite(metrics["success_rate"])
+
+
+def test_full_episodes_deliver_and_time_out_under_a_scripted_policy():
+    env = make_env()
+    td = env.rollout(2 * T, heuristic_policy(env), break_when_any_done=False)
+    ep = ended_episodes(td)
+    assert ep.batch_size == (2 * B,)  # two full episodes per deck, across an automatic reset
+    issued, delivered = ep["requests_issued"], ep["requests_delivered"]
+    timed_out = ep["requests_timed_out"]
+    assert bool((issued > 0).all())
+    assert float(delivered.sum()) > 0 and float(timed_out.sum()) > 0
+    torch.testing.assert_close(delivered + timed_out, issued)
+    torch.testing.assert_close(ep["success_rate"], delivered / issued)
+    metrics = episode_metrics_at_done(td)
+    assert 0 < metrics["success_rate"] < 1
+    assert metrics["requests_delivered"] > 0 and metrics["requests_timed_out"] > 0
+
+
+def test_fast_random_rollout_is_torchrl_rollout_bit_for_bit():
+    """``rollout(T, break_when_any_done=False)`` without a policy takes the env's own loop; it
+    returns what TorchRL's ``EnvBase.rollout`` returns: keys, dtypes, shapes, names, values."""
+    for kwargs in ({}, {"flat_observation": True, "structured_observation": False}):
+        outs, cores = [], []
+        for rollout in (DeckSwarmTorchEnv.rollout, EnvBase.rollout):
+            env = make_env(disturbance="obstacles", **kwargs)
+            torch.manual_seed(5)
+            outs.append(rollout(env, 2 * T + 7, break_when_any_done=False))
+            cores.append(env.core)
+        fast, ref = outs
+        assert type(fast) is type(ref) and fast.batch_size == ref.batch_size == (B, 2 * T + 7)
+        assert fast.device == ref.device
+        for key in ref.keys(True):
+            if isinstance(ref.get(key), TensorDict):
+                assert fast.get(key).batch_size == ref.get(key).batch_size, key
+                assert fast.get(key).names == ref.get(key).names, key
+        assert fast.names == ref.names
+        assert_td_identical(fast, ref)
+        assert int(ref["next", "done"].sum()) == 2 * B  # it crossed two episode ends
+        assert bool(
+            fast["agents", "observation" if not kwargs else "observation_flat"].is_contiguous()
+        )
+        np.testing.assert_array_equal(cores[0].t, cores[1].t)  # and left the env where it was
+
+
+def test_fast_rollouts_recycle_memory_only_once_nothing_uses_it():
+    def ptr(td: TensorDict) -> int:
+        return td["next", "agents", "observation", "view"].untyped_storage().data_ptr()
+
+    env = make_env()
+    first = env.rollout(6, break_when_any_done=False)
+    kept = first.clone()
+    second = env.rollout(6, break_when_any_done=False)  # `first` is alive: other memory
+    assert ptr(second) != ptr(first)
+    assert_td_identical(first, kept)
+    p2 = ptr(second)
+    del second
+    third = env.rollout(6, break_when_any_done=False)  # second's block is free again
+    assert ptr(third) == p2
+    # a view, or a numpy array, of an output keeps its memory from being reused
+    for hold in (
+        lambda td: td["next", "state"][:, 2],
+        lambda td: td["agents", "observation", "view"].numpy(),
+    ):
+        p3, held = ptr(third), hold(third)
+        copy = held.copy() if isinstance(held, np.ndarray) else held.clone()
+        del third
+        fourth = env.rollout(6, break_when_any_done=False)  # both blocks are busy
+        assert ptr(fourth) not in (p3, ptr(first))
+        if isinstance(held, np.ndarray):
+            np.testing.assert_array_equal(held, copy)
+        else:
+            assert torch.equal(held, copy)
+        del held
+        third = env.rollout(6, break_when_any_done=False)
+        assert ptr(third) == p3  # free once the view died
+        del fourth
+    assert_td_identical(first, kept)
+    # a rollout of another length gets memory of its own shape; every leaf has its own storage
+    del first, third
+    long = env.rollout(9, break_when_any_done=False)
+    assert long.batch_size == (B, 9)
+    for key, x in long.items(True, True):
+        assert x.is_contiguous(), key
+        assert x.untyped_storage().nbytes() == x.numel() * x.element_size(), key
+    env.release_rollout_memory()
+    assert long["next", "agents", "reward"].shape == (B, 9, N, 1)  # outputs outlive the release
+    # rollout_buffers=0 turns recycling off: the env keeps no block
+    env = make_env(rollout_buffers=0)
+    for _ in range(2):
+        assert env.rollout(6, break_when_any_done=False).batch_size == (B, 6)
+    assert env._rollout_memory._sets == []
+    with pytest.raises(ValueError, match="rollout_buffers"):
+        make_env(rollout_buffers=-1)
+    env.close()
+
+
+def test_rollout_with_other_arguments_is_torchrl_rollout():
+    env = make_env()
+    td = env.rollout(T + 10)  # TorchRL's default break_when_any_done=True: stops at the end
+    assert td.batch_size == (B, T) and bool(td["next", "done"][:, -1].all())
+    td = env.rollout(5, auto_reset=False, tensordict=env.reset(), break_when_any_done=False)
+    assert td.batch_size == (B, 5)
+    calls = []
+    td = env.rollout(4, callback=lambda e, t: calls.append(1), break_when_any_done=False)
+    assert td.batch_size == (B, 4) and len(calls) == 3
+    with pytest.raises(TypeError):
+        env.rollout(3, break_when_any_done=False, not_an_argument=1)
+
+
+def test_rand_action_is_uniform_over_the_allowed_actions():
+    env = make_env()
+    td = env.reset()
+    for _ in range(3):
+        td = env.rand_step(td)["next"]
+    mask = td["agents", "action_mask"]
+    assert not bool(mask.all())
+    torch.manual_seed(0)
+    draws = 3000
+    actions = torch.stack([env.rand_action(td.clone())["agents", "action"] for _ in range(draws)])
+    assert actions.dtype == torch.int64 and actions.shape == (draws, B, N)
+    counts = torch.nn.functional.one_hot(actions, NUM_ACTIONS).sum(0)  # (B, N, 8)
+    assert bool((counts[~mask] == 0).all())  # never a masked action
+    k = mask.sum(-1, keepdim=True)
+    expected = draws / k
+    sigma = torch.sqrt(expected * (1 - 1 / k))
+    z = ((counts - expected) / sigma)[mask]
+    assert float(z.abs().max()) < 5, z  # uniform over the allowed ones
+    # the same torch seed draws the same actions; no td gives a new one
+    torch.manual_seed(1)
+    a = env.rand_action(td.clone())["agents", "action"]
+    torch.manual_seed(1)
+    b = env.rand_action()["agents", "action"]
+    assert torch.equal(a, b)
+
+
+def test_masked_sampling_is_exactly_uniform_for_every_mask():
+    """Each of the 840 draws r maps to the (r mod k)-th allowed action: every allowed action of
+    every one of the 255 non-empty masks gets exactly 840 / k of them, on both code paths."""
+    codes = torch.arange(1, 256)
+    mask = ((codes.unsqueeze(-1) >> torch.arange(NUM_ACTIONS)) & 1).bool()  # (255, 8)
+    rows = mask.repeat_interleave(_LCM_COUNTS, 0)
+    r = torch.arange(_LCM_COUNTS).repeat(len(codes))
+    table, generic = _nth_allowed_table(rows, r), _nth_allowed_torch(rows, r)
+    assert torch.equal(table, generic)
+    counts = torch.nn.functional.one_hot(table, NUM_ACTIONS).reshape(255, _LCM_COUNTS, -1).sum(1)
+    k = mask.sum(-1, keepdim=True)
+    assert torch.equal(counts, torch.where(mask, _LCM_COUNTS // k, 0))
+    with pytest.raises(ValueError, match="allows no action"):
+        sample_masked_uniform(torch.zeros(2, NUM_ACTIONS, dtype=torch.bool))
+    with pytest.raises(ValueError, match="allows no action"):
+        _nth_allowed_torch(torch.zeros(2, NUM_ACTIONS, dtype=torch.bool), torch.zeros(2).long())
+    with pytest.raises(ValueError, match="bool"):
+        sample_masked_uniform(torch.ones(2, NUM_ACTIONS))
 
 
 def test_same_seed_same_rollout_bit_for_bit():
@@ -132,17 +322,17 @@ def test_same_seed_same_rollout_bit_for_bit():
     for _ in range(2):
         env = make_env(disturbance="sway")
         torch.manual_seed(123)
-        rollouts.append(env.rollout(40, break_when_any_done=False))
+        rollouts.append(env.rollout(T + 10, break_when_any_done=False))  # across a reset
     assert_td_identical(rollouts[0], rollouts[1])
     # set_seed on an unseeded env gives the same rollout as the constructor seed
     env = make_env(disturbance="sway", seed=None)
     env.set_seed(7)
     torch.manual_seed(123)
-    assert_td_identical(rollouts[0], env.rollout(40, break_when_any_done=False))
+    assert_td_identical(rollouts[0], env.rollout(T + 10, break_when_any_done=False))
     # another seed gives another episode
     env = make_env(disturbance="sway", seed=8)
     torch.manual_seed(123)
-    other = env.rollout(40, break_when_any_done=False)
+    other = env.rollout(T + 10, break_when_any_done=False)
     assert not torch.equal(other["state"], rollouts[0]["state"])
 
 
