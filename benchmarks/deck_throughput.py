@@ -6,14 +6,20 @@ Measures, in one run on this machine:
   and action masks) plus ``state()`` for the centralised critic, random actions, for
   B in {1, 64, 1024} and N in {2, 4, 8, 16, 64};
 * the TorchRL view (``DeckSwarmTorchEnv``, ``step_and_maybe_reset``) at B in {64, 1024}, N = 8;
+* the call a TorchRL user makes first, ``DeckSwarmTorchEnv(num_envs=1024, num_agents=8)
+  .rollout(50, break_when_any_done=False)`` (no policy: TorchRL's random actions from the masked
+  action spec; the output, ~2 GB, included), repeated on one env as in a collection loop;
 * the single-deck PettingZoo view (``DeckSwarmParallelEnv``), dict in / dicts out, per N;
 * RWARE ``rware-small-8ag-v2`` with random actions, the anchor.
 
 Usage::
 
     python benchmarks/deck_throughput.py [--seconds 1.5] [--out benchmarks/results/deck_throughput.json]
+    python benchmarks/deck_throughput.py --rows torchrl   # RWARE, core B=1024 N=8, TorchRL rows
 
 Prints a table and writes JSON with every figure and the ratios to RWARE per agent-step.
+``--rows torchrl`` measures only the anchor, the core row of the 1M target and the TorchRL rows,
+and writes ``benchmarks/results/deck_throughput_torchrl.json`` unless ``--out`` is given.
 """
 
 from __future__ import annotations
@@ -31,6 +37,12 @@ from embodied_envs.deck import DeckCore, DeckSwarmParallelEnv
 
 BATCHES = (1, 64, 1024)
 AGENTS = (2, 4, 8, 16, 64)
+#: The rollout row: ``DeckSwarmTorchEnv(num_envs=B, num_agents=N).rollout(T, ...)``.
+ROLLOUT_B, ROLLOUT_N, ROLLOUT_T = 1024, 8, 50
+ROLLOUT_CALL = (
+    f"DeckSwarmTorchEnv(num_envs={ROLLOUT_B}, num_agents={ROLLOUT_N})"
+    f".rollout({ROLLOUT_T}, break_when_any_done=False)"
+)
 
 
 def layout_for(n: int) -> str:
@@ -102,6 +114,29 @@ def bench_torchrl(b: int, n: int, seconds: float) -> float:
     return steps * b * n / dt
 
 
+def bench_torchrl_rollout(b: int, n: int, t: int, seconds: float, calls: int = 3) -> float:
+    """Agent-steps/s of repeated ``env.rollout(t, break_when_any_done=False)`` without a policy.
+
+    Exactly the user's call on one default env (no seed, default layout); each result is kept
+    until the next call returns, as ``td = env.rollout(...)`` in a loop does. The two warm-up
+    calls load the compiled kernels and fault in the output memory the env then recycles. At
+    least ``calls`` calls are timed (one takes about a second), more if ``seconds`` allows.
+    """
+    from embodied_envs.deck import DeckSwarmTorchEnv
+
+    env = DeckSwarmTorchEnv(num_envs=b, num_agents=n)
+    held = [env.rollout(t, break_when_any_done=False)]
+    held[0] = env.rollout(t, break_when_any_done=False)
+    done, t0 = 0, time.perf_counter()
+    while done < calls or time.perf_counter() - t0 < seconds:
+        held[0] = env.rollout(t, break_when_any_done=False)
+        done += 1
+    dt = time.perf_counter() - t0
+    held[0] = None
+    env.close()
+    return done * t * b * n / dt
+
+
 def bench_rware(seconds: float) -> float:
     import gymnasium as gym
     import rware  # noqa: F401  (registers the ids)
@@ -125,56 +160,71 @@ def bench_rware(seconds: float) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=1.5, help="timing window per cell")
-    parser.add_argument("--out", default="benchmarks/results/deck_throughput.json")
+    parser.add_argument(
+        "--rows",
+        choices=("all", "torchrl"),
+        default="all",
+        help="all rows (default), or only RWARE, core B=1024 N=8 and the TorchRL rows",
+    )
+    parser.add_argument("--out", default=None, help="JSON path (default by --rows)")
     args = parser.parse_args()
+    full = args.rows == "all"
+    out = args.out or (
+        "benchmarks/results/deck_throughput.json"
+        if full
+        else "benchmarks/results/deck_throughput_torchrl.json"
+    )
 
     rware_rate = bench_rware(args.seconds)
     print(f"RWARE rware-small-8ag-v2 (random): {rware_rate:,.0f} agent-steps/s")
     core_rows = []
-    print(f"{'view':<12}{'B':>6}{'N':>5}{'layout':>8}{'agent-steps/s':>16}{'x RWARE':>10}")
-    for b in BATCHES:
-        for n in AGENTS:
-            rate = bench_core(b, n, args.seconds)
-            core_rows.append({"view": "core", "B": b, "N": n, "layout": layout_for(n),
-                              "agent_steps_per_s": rate, "ratio_to_rware": rate / rware_rate})  # fmt: skip
-            print(f"{'core':<12}{b:>6}{n:>5}{layout_for(n):>8}{rate:>16,.0f}{rate / rware_rate:>10.1f}")
-    stack_rate = bench_core(1024, 8, args.seconds, frame_stack=4)
-    core_rows.append({"view": "core, frame_stack=4", "B": 1024, "N": 8, "layout": "small",
-                      "agent_steps_per_s": stack_rate, "ratio_to_rware": stack_rate / rware_rate})  # fmt: skip
-    print(f"{'core K=4':<12}{1024:>6}{8:>5}{'small':>8}{stack_rate:>16,.0f}{stack_rate / rware_rate:>10.1f}")
+    print(f"{'view':<16}{'B':>6}{'N':>5}{'layout':>8}{'agent-steps/s':>16}{'x RWARE':>10}")
+
+    def row(rows: list, view: str, b: int, n: int, rate: float, **extra) -> None:
+        rows.append({"view": view, "B": b, "N": n, "layout": layout_for(n),
+                     "agent_steps_per_s": rate, "ratio_to_rware": rate / rware_rate,
+                     **extra})  # fmt: skip
+        print(f"{view:<16}{b:>6}{n:>5}{layout_for(n):>8}{rate:>16,.0f}{rate / rware_rate:>10.1f}")
+
+    for b in BATCHES if full else (1024,):
+        for n in AGENTS if full else (8,):
+            row(core_rows, "core", b, n, bench_core(b, n, args.seconds))
+    if full:
+        stack_rate = bench_core(1024, 8, args.seconds, frame_stack=4)
+        row(core_rows, "core, frame_stack=4", 1024, 8, stack_rate)
     for b in (64, 1024):
-        rate = bench_torchrl(b, 8, args.seconds)
-        core_rows.append({"view": "torchrl", "B": b, "N": 8, "layout": "small",
-                          "agent_steps_per_s": rate, "ratio_to_rware": rate / rware_rate})  # fmt: skip
-        print(f"{'torchrl':<12}{b:>6}{8:>5}{'small':>8}{rate:>16,.0f}{rate / rware_rate:>10.1f}")
+        row(core_rows, "torchrl", b, 8, bench_torchrl(b, 8, args.seconds))
+    rollout_rate = bench_torchrl_rollout(ROLLOUT_B, ROLLOUT_N, ROLLOUT_T, args.seconds)
+    row(core_rows, "torchrl rollout", ROLLOUT_B, ROLLOUT_N, rollout_rate, call=ROLLOUT_CALL)
+    print(f"  (torchrl rollout = {ROLLOUT_CALL}, repeated)")
     pz_rows = []
-    for n in AGENTS:
-        rate = bench_pettingzoo(n, args.seconds)
-        pz_rows.append({"view": "pettingzoo", "B": 1, "N": n, "layout": layout_for(n),
-                        "agent_steps_per_s": rate, "ratio_to_rware": rate / rware_rate})  # fmt: skip
-        print(f"{'pettingzoo':<12}{1:>6}{n:>5}{layout_for(n):>8}{rate:>16,.0f}{rate / rware_rate:>10.1f}")
+    for n in AGENTS if full else ():
+        row(pz_rows, "pettingzoo", 1, n, bench_pettingzoo(n, args.seconds))
 
-    def pick(rows, b, n):
-        return next(
-            r["agent_steps_per_s"] for r in rows if r["B"] == b and r["N"] == n and r["view"] in ("core", "pettingzoo")
-        )
+    def pick(rows, view, b, n):
+        hits = (r for r in rows if r["B"] == b and r["N"] == n and r["view"] == view)
+        return next(r["agent_steps_per_s"] for r in hits)
 
+    core_1024_8 = pick(core_rows, "core", 1024, 8)
     targets = {
-        "core_B1024_N8_ge_1e6": pick(core_rows, 1024, 8) >= 1e6,
-        "pettingzoo_N8_ge_1e5": pick(pz_rows, 1, 8) >= 1e5,
-        "pettingzoo_N8_ge_10x_rware": pick(pz_rows, 1, 8) >= 10 * rware_rate,
-        "core_B1024_N8_ge_10x_rware": pick(core_rows, 1024, 8) >= 10 * rware_rate,
+        "core_B1024_N8_ge_1e6": core_1024_8 >= 1e6,
+        "core_B1024_N8_ge_10x_rware": core_1024_8 >= 10 * rware_rate,
+        "torchrl_rollout_B1024_N8_ge_4e5": rollout_rate >= 4e5,
     }
+    if full:
+        targets["pettingzoo_N8_ge_1e5"] = pick(pz_rows, "pettingzoo", 1, 8) >= 1e5
+        targets["pettingzoo_N8_ge_10x_rware"] = pick(pz_rows, "pettingzoo", 1, 8) >= 10 * rware_rate
     print("targets:", json.dumps(targets))
     result = {
         "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "seconds_per_cell": args.seconds,
+        "rows": args.rows,
         "rware_small_8ag_agent_steps_per_s": rware_rate,
         "core": core_rows,
         "pettingzoo": pz_rows,
         "targets_met": targets,
     }
-    write_json(result, args.out)
+    write_json(result, out)
 
 
 if __name__ == "__main__":

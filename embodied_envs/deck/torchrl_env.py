@@ -558,7 +558,9 @@ class _RolloutMemory:
                 self._sets.remove(free[0])  # another layout: make room for this one
             if len(self._sets) >= self.max_sets:  # all in use, or recycling off
                 return {key: torch.empty(shape, dtype=dtype) for key, shape, dtype in layout}
-            arrays = [np.empty(shape, _numpy_dtype(dtype)) for _, shape, dtype in layout]
+            # torch's allocator, not numpy's: numpy asks for transparent huge pages, and the
+            # kernel may stall compacting memory to fault them in
+            arrays = [torch.empty(shape, dtype=dtype).numpy() for _, shape, dtype in layout]
             entry = {"layout": layout, "arrays": arrays, "refs": []}
             self._sets.append(entry)
         views = [a.view() for a in entry["arrays"]]  # new objects: they live as long as the output
@@ -577,11 +579,6 @@ class _RolloutMemory:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(state["max_sets"])
-
-
-def _numpy_dtype(dtype: torch.dtype) -> np.dtype:
-    """The numpy dtype of a torch dtype (bool, integer and floating types)."""
-    return torch.empty(0, dtype=dtype).numpy().dtype
 
 
 #: Draws in ``[0, L)`` with ``L = lcm(1, ..., NUM_ACTIONS)``: ``r % k`` is exactly uniform on
