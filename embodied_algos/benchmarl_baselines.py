@@ -73,12 +73,16 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from embodied_algos.edpf_bdr.config import EDPFConfig
 from embodied_envs.deck.torchrl_env import GROUP
 from embodied_envs.integrations.benchmarl import DeckSwarmTask
 from embodied_envs.typechecks import is_int, is_number
 
 #: The baselines ``embodied train --algo`` accepts besides ``edpf_bdr``.
 BASELINE_ALGOS = ("mappo", "qmix", "ippo")
+#: The training budget (frames) when neither ``-n`` nor the YAML sets one: EDPF-BDR's default,
+#: for a like-for-like comparison (``zoo_configs/benchmarl.yml`` sets only what differs).
+N_TIMESTEPS: int = EDPFConfig.n_timesteps
 
 _ALGO_CONFIGS: dict[str, type[AlgorithmConfig]] = {
     "mappo": MappoConfig,

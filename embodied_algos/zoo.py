@@ -172,8 +172,7 @@ def check_zoo_config(conf_file: str | Path, algo: str, env_id: str,
         from embodied_algos.residual_sac.blending import BetaSchedule
 
         try:
-            BetaSchedule.from_args(section.get("beta", "phase"), section.get("beta_free", 0.0),
-                                   section.get("beta_contact", 0.7))
+            BetaSchedule.from_args(section.get("beta"), section.get("beta_free"), section.get("beta_contact"))
         except ValueError as err:
             raise ZooConfigError(f"{where}: {err}") from err
     return section

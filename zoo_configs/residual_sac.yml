@@ -2,6 +2,12 @@
 # `embodied train --algo residual_sac --env <id>` reads this file by default (--conf-file to change)
 # and checks every key before rl_zoo3 sees it (embodied_algos/zoo.py): an unknown key is an error.
 #
+# This file sets only what differs from the defaults, and they live in one place each: the blend
+# (beta: phase, 0 in free space, 0.7 in contact) in BetaSchedule (embodied_algos/residual_sac/
+# blending.py), everything else in Stable-Baselines3's SAC (learning_rate 3e-4 with Adam,
+# gamma 0.99, batch_size 256, train_freq 1, gradient_steps 1, ent_coef auto);
+# tests/test_zoo_configs.py checks that no key here repeats one.
+#
 # Pixel ids (stereo 2 x 8 x 84 x 84, force/torque 6 x 8, joints 7 x 8): the paper's settings --
 # batch 128, Adam, 500 epochs x 2,500 steps = 1.25 M env steps, beta 0 in free space / 0.7 in contact.
 # State ids (*State-v0: the privileged pose replaces the cameras): a configuration that trains in CPU
@@ -12,19 +18,11 @@
 embodied_envs/RJ45Insertion-v0: &paper
   n_timesteps: !!float 1.25e6        # 500 epochs x 2,500 steps
   policy: DrQPolicy                  # multimodal encoder trained by the critic, detached for the actor
-  beta: phase
-  beta_free: 0.0
-  beta_contact: 0.7
   batch_size: 128
-  learning_rate: !!float 3e-4        # Adam (SB3's default optimiser)
   buffer_size: 100000                # frames stored once: ~45 KB a transition (docs)
   replay_buffer_class: FrameStackReplayBuffer
   learning_starts: 2500
-  gamma: 0.99
   tau: 0.01
-  train_freq: 1
-  gradient_steps: 1
-  ent_coef: auto
   policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(encoder_weights='rj45', freeze_encoders=False))"
 
 embodied_envs/SFPInsertion-v0:
@@ -34,18 +32,11 @@ embodied_envs/SFPInsertion-v0:
 embodied_envs/RJ45InsertionState-v0: &state
   n_timesteps: 100000
   policy: DrQPolicy
-  beta: phase
-  beta_free: 0.0
-  beta_contact: 0.7
-  batch_size: 256
   learning_rate: !!float 1e-3
   buffer_size: 100000
   learning_starts: 1000
   gamma: 0.98
   tau: 0.02
-  train_freq: 1
-  gradient_steps: 1
-  ent_coef: auto
   policy_kwargs: "dict(net_arch=[256, 256], features_extractor_kwargs=dict(encoder_weights='rj45', freeze_encoders=True))"
 
 embodied_envs/SFPInsertionState-v0:

@@ -19,7 +19,7 @@ import dataclasses
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import yaml
 
@@ -107,6 +107,27 @@ class EDPFConfig:
             raise ConfigError(f"w2={self.w2!r}; allowed: logits, exact")
         if not isinstance(self.env_kwargs, dict):
             raise ConfigError(f"env_kwargs must be a mapping, got {self.env_kwargs!r}")
+        self._check_env_kwargs()
+
+    #: env kwargs that this config or the run sets itself, and who: a frame stack equal to the
+    #: config's is allowed (it is the same setting), the others are never env kwargs
+    OWNED_ENV_KWARGS: ClassVar[dict[str, str]] = {
+        "frame_stack": "the hyperparameter frame_stack",
+        "num_envs": "the hyperparameter num_envs (decks stepped side by side)",
+        "seed": "the run's seed (--seed)",
+    }
+
+    def _check_env_kwargs(self) -> None:
+        """An env kwarg that the config owns is an error unless it agrees: the trainer builds the
+        deck with the config's value, so a different one would be overridden without a word."""
+        for key, owner in self.OWNED_ENV_KWARGS.items():
+            if key not in self.env_kwargs or (key == "frame_stack" and self.env_kwargs[key] == self.frame_stack):
+                continue
+            given = self.env_kwargs[key]
+            ours = f"={self.frame_stack!r}" if key == "frame_stack" else ""
+            fix = f"; set it once, as the hyperparameter: -params frame_stack:{given!r}" if key == "frame_stack" else ""
+            raise ConfigError(f"env_kwargs {key}={given!r} conflicts with {owner}{ours}, which sets it "
+                              f"for EDPF-BDR{fix}")  # fmt: skip
 
     @classmethod
     def keys(cls) -> list[str]:

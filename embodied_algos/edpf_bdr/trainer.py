@@ -117,6 +117,7 @@ class EDPFTrainer:
         if cfg.torch_threads is not None:
             torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(self.seed)
+        # the config's frame_stack (validate() refused an env kwarg that disagrees with it)
         env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
         self.env = DeckSwarmTorchEnv(num_envs=cfg.num_envs, seed=self.seed, **env_kwargs)
         core = self.env.core

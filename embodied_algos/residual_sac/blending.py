@@ -3,7 +3,9 @@
 ``a_p`` is the planner's action (``obs["plan_action"]``), ``a_t`` the SAC action, and ``beta``
 either a constant or a function of the planner's contact phase (``obs["contact_phase"]``: 0 in
 free space, 1 in contact). The paper's values are the defaults: ``beta = 0`` in free space and
-``beta = 0.7`` in contact.
+``beta = 0.7`` in contact. They live in one place, the fields of :class:`BetaSchedule`;
+:class:`~embodied_algos.residual_sac.residual_sac.ResidualSAC`, the zoo check and the zoo YAML
+files take them from there.
 """
 
 from __future__ import annotations
@@ -25,17 +27,19 @@ class BetaSchedule:
     Args:
         mode: ``"phase"`` (``free`` in free space, ``contact`` in contact) or ``"constant"``
             (``value`` everywhere).
-        value: the constant beta (``mode="constant"``).
+        value: the constant beta (``mode="constant"``); None (the default) is ``contact``.
         free: beta in free space (``mode="phase"``).
         contact: beta in contact (``mode="phase"``).
     """
 
     mode: str = "phase"
-    value: float = 0.7
+    value: float | None = None
     free: float = 0.0
     contact: float = 0.7
 
     def __post_init__(self) -> None:
+        if self.value is None:
+            object.__setattr__(self, "value", self.contact)  # frozen: set once, here
         if self.mode not in BETA_MODES:
             raise ValueError(f"beta mode {self.mode!r} is not valid; allowed: {list(BETA_MODES)}")
         for name in ("value", "free", "contact"):
@@ -63,15 +67,19 @@ class BetaSchedule:
         raise ValueError(f"beta={beta!r} is not valid; give a number in [0, 1], 'phase' or a dict")
 
     @classmethod
-    def from_args(cls, beta: BetaSchedule | float | str | dict[str, Any] = "phase", beta_free: float = 0.0,
-                  beta_contact: float = 0.7) -> BetaSchedule:
+    def from_args(cls, beta: BetaSchedule | float | str | dict[str, Any] | None = None,
+                  beta_free: float | None = None, beta_contact: float | None = None) -> BetaSchedule:
         """The schedule of :class:`ResidualSAC`'s ``beta, beta_free, beta_contact`` arguments.
 
-        ``"phase"`` / ``"constant"`` take their values from ``beta_free`` / ``beta_contact``;
-        any other ``beta`` goes through :meth:`from_spec`. ``beta_free`` and ``beta_contact``
-        are range-checked either way.
+        None takes this class's default (``mode``, ``free``, ``contact``). ``"phase"`` /
+        ``"constant"`` take their values from ``beta_free`` / ``beta_contact``; any other
+        ``beta`` goes through :meth:`from_spec`. ``beta_free`` and ``beta_contact`` are
+        range-checked either way.
         """
-        phase_values = cls(free=beta_free, contact=beta_contact)
+        default = cls()
+        phase_values = cls(free=default.free if beta_free is None else beta_free,
+                           contact=default.contact if beta_contact is None else beta_contact)
+        beta = default.mode if beta is None else beta
         if isinstance(beta, str) and beta in BETA_MODES:
             return cls(mode=beta, free=phase_values.free, contact=phase_values.contact, value=phase_values.contact)
         return cls.from_spec(beta)

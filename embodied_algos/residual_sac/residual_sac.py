@@ -44,14 +44,17 @@ class ResidualSAC(SAC):
         beta_free: beta in free space for the phase schedule (paper: 0).
         beta_contact: beta in contact for the phase schedule, and the constant's value for
             ``beta="constant"`` (paper: ~0.7).
+
+        ``None`` for any of the three is :class:`BetaSchedule`'s default (the paper's: phase,
+        0 in free space, 0.7 in contact), which is where the defaults live.
         **kwargs: every :class:`stable_baselines3.SAC` argument.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**SAC.policy_aliases, "DrQPolicy": DrQSACPolicy}
 
-    def __init__(self, policy: str | type[BasePolicy], env: Any, beta: float | str | dict = "phase",
-                 beta_free: float = 0.0, beta_contact: float = 0.7, _init_setup_model: bool = True,
-                 **kwargs: Any) -> None:
+    def __init__(self, policy: str | type[BasePolicy], env: Any, beta: float | str | dict | None = None,
+                 beta_free: float | None = None, beta_contact: float | None = None,
+                 _init_setup_model: bool = True, **kwargs: Any) -> None:
         self.beta_schedule = BetaSchedule.from_args(beta, beta_free, beta_contact)
         super().__init__(policy, env, _init_setup_model=_init_setup_model, **kwargs)
         if _init_setup_model:

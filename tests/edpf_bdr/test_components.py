@@ -281,3 +281,17 @@ def test_config_errors_name_the_key(tmp_path):
     cfg = build_config(good, "embodied_envs/DeckSwarm-v0", {"tau": 0.2}, {"max_cycles": 50}, 1000)
     assert cfg.D_target == 1.0 and cfg.tau == 0.2 and cfg.n_timesteps == 1000
     assert cfg.env_kwargs == {"num_agents": 3, "layout": "small", "max_cycles": 50}
+
+
+def test_an_env_kwarg_that_the_config_owns_is_a_conflict_not_an_override():
+    deck = "embodied_envs/DeckSwarm-v0"
+    with pytest.raises(ConfigError, match=r"env_kwargs frame_stack=2 conflicts with the hyperparameter "
+                                          r"frame_stack=4.*-params frame_stack:2"):
+        build_config(None, deck, {}, {"frame_stack": 2})
+    with pytest.raises(ConfigError, match="env_kwargs num_envs=8 conflicts with the hyperparameter num_envs"):
+        build_config(None, deck, {}, {"num_envs": 8})
+    with pytest.raises(ConfigError, match="env_kwargs seed=1 conflicts with the run's seed"):
+        build_config(None, deck, {}, {"seed": 1})
+    # the same value twice is one setting, and the hyperparameter alone is the way to change it
+    assert build_config(None, deck, {}, {"frame_stack": 4}).frame_stack == 4
+    assert build_config(None, deck, {"frame_stack": 2}, {"frame_stack": 2}).frame_stack == 2
