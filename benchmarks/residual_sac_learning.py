@@ -33,9 +33,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from results_io import write_json  # noqa: E402
 
 import embodied_algos  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch is imported)
+from embodied_algos import api  # noqa: E402
 from embodied_algos.residual_sac.evaluation import evaluate_insertion  # noqa: E402
-from embodied_algos.sweep.cell import find_run_dir  # noqa: E402
-from embodied_algos.zoo import ZOO_CONFIGS, _hyperparam_overrides, run_zoo  # noqa: E402
+from embodied_algos.zoo import ZOO_CONFIGS, _hyperparam_overrides  # noqa: E402
 
 
 def main() -> None:
@@ -82,11 +82,10 @@ def main() -> None:
         conf_path = Path(tmp) / f"{args.algo}.yml"
         conf_path.write_text(yaml.safe_dump({args.env: section}))
         t0 = time.perf_counter()
-        run_zoo("train", ["--algo", args.algo, "--env", args.env, "--conf-file", str(conf_path),
-                          "--seed", str(args.seed), "-f", args.log_folder, "--num-threads", str(args.num_threads),
-                          "--eval-freq", "-1", *(["-params", *args.hyperparams] if args.hyperparams else [])])
+        run_dir = api.train(args.algo, args.env, seed=args.seed, log_folder=args.log_folder, conf_file=conf_path,
+                            hyperparams=overrides, progress=False,
+                            zoo_args=["--num-threads", str(args.num_threads), "--eval-freq", "-1"])
         wall = time.perf_counter() - t0
-    run_dir = find_run_dir(args.log_folder, args.algo, args.env, seed=args.seed)
     if best_model.is_file():  # the best seeded model, where `embodied eval --model best` looks
         shutil.move(best_model, run_dir / "best_model.zip")
     curve = json.loads(curve_path.read_text())

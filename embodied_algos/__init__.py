@@ -1,7 +1,23 @@
 """Algorithms of embodied-rl (EDPF-BDR on TorchRL, residual SAC on Stable-Baselines3) and the
-``embodied`` command line."""
+``embodied`` command line.
 
+The Python API (:mod:`embodied_algos.api`) is what the command runs::
+
+    import embodied_algos as ea
+
+    run = ea.train("edpf_bdr", n_timesteps=200_000, env_kwargs={"num_agents": 4})
+    ea.evaluate(run, n_episodes=20)["metrics"]["success_rate"]
+    policy = ea.load_policy(run)
+
+The algorithms themselves: :mod:`embodied_algos.edpf_bdr` (``EDPFConfig``, ``EDPFTrainer``) and
+:mod:`embodied_algos.residual_sac` (``ResidualSAC``, ``MultimodalExtractor``, ``DrQSACPolicy``,
+``FrameStackReplayBuffer``). Every name is loaded on first use: importing the package imports
+neither torch nor any trainer.
+"""
+
+import importlib
 import os
+from typing import Any
 
 # see embodied_envs/__init__.py: passive OpenMP waiting, set before torch is imported
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -10,3 +26,33 @@ __version__ = "0.1.0"
 
 #: the deck algorithms ``embodied train`` runs itself (ours and BenchMARL's); any other --algo goes to rl_zoo3
 DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
+
+#: public name -> the module that defines it (loaded on first use)
+_EXPORTS = {
+    "train": "embodied_algos.api",
+    "evaluate": "embodied_algos.api",
+    "load_policy": "embodied_algos.api",
+    "run_info": "embodied_algos.api",
+    "RunInfo": "embodied_algos.api",
+    "UsageError": "embodied_algos.errors",
+    "evaluate_deck": "embodied_algos.evaluation",
+    "confidence_interval": "embodied_algos.evaluation",
+    "evaluate_insertion": "embodied_algos.residual_sac.evaluation",
+    "EDPFConfig": "embodied_algos.edpf_bdr.config",
+    "EDPFTrainer": "embodied_algos.edpf_bdr.trainer",
+    "ResidualSAC": "embodied_algos.residual_sac.residual_sac",
+}
+
+__all__ = ["DECK_ALGOS", "__version__", *sorted(_EXPORTS)]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value  # later look-ups skip this function
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

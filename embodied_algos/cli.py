@@ -23,8 +23,15 @@ writes a GIF/MP4.
 ``train`` writes a run folder ``<log-folder>/<algo>/<EnvName>_<k>``; ``eval`` reports success rate,
 reward and collisions with 95 % confidence intervals and writes them to ``<run>/eval.json``.
 Any ``--algo`` that is not a deck algorithm (``residual_sac``, ``sac``, ``tqc``, ...) is trained by
-rl_zoo3's own ``train`` (:mod:`embodied_algos.zoo`), so all of rl_zoo3's flags work; ``enjoy`` and
-``record-video`` hand over to rl_zoo3 the same way.
+rl_zoo3's own ``train`` (:mod:`embodied_algos.zoo`), so all of rl_zoo3's flags work
+(``embodied train --algo residual_sac --help`` lists them); ``enjoy`` and ``record-video`` hand
+over to rl_zoo3 the same way.
+
+The commands are a thin layer over :mod:`embodied_algos.api` (``train``, ``evaluate``): they parse
+flags into its arguments and print what it returns. A bad input ends with one line,
+``embodied <command>: error: <what is wrong and what is allowed>``, and exit status 2.
+Nothing heavy is imported until a command runs (``embodied --help`` imports neither torch nor
+any trainer).
 """
 
 from __future__ import annotations
@@ -35,11 +42,10 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-import numpy as np
-
-from embodied_algos import DECK_ALGOS
+from embodied_algos import DECK_ALGOS, api
+from embodied_algos.errors import USAGE_EXIT, UsageError, error_line, is_usage_error
 from embodied_envs.registration import DECK_ENV_ID
 
 POLICIES = ("random", "heuristic", "planner")
@@ -47,26 +53,54 @@ INSERTION_EVAL_ALGOS = ("residual_sac", "sac", "planner")
 #: subcommands handed over to rl_zoo3 with their flags untouched
 ZOO_SCRIPTS = {"enjoy": "enjoy", "record-video": "record_video"}
 #: the zoo configs next to the package (an editable install or a source checkout)
-ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
+ZOO_CONFIGS = api.ZOO_CONFIGS
 
 
-def parse_kv_pairs(pairs: Sequence[str] | None, flag: str = "--env-kwargs") -> dict[str, Any]:
-    """Parse rl_zoo3-style ``key:value`` pairs; values are Python literals or plain strings."""
+def parse_kv_pairs(pairs: Sequence[str] | None, flag: str = "--env-kwargs",
+                   evaluate: Any = None) -> dict[str, Any]:  # fmt: skip
+    """Parse rl_zoo3-style ``key:value`` pairs; values are Python literals or plain strings.
+
+    ``evaluate`` (a ``str -> value`` function, e.g. rl_zoo3's own ``eval``) replaces
+    :func:`ast.literal_eval`; a value it cannot read stays a plain string either way.
+
+    Raises:
+        UsageError: a pair without ``:``.
+    """
     out: dict[str, Any] = {}
     for pair in pairs or ():
         if ":" not in pair:
-            raise SystemExit(f"{flag}: expected key:value, got {pair!r}")
+            raise UsageError(f"{flag}: expected key:value, got {pair!r}")
         key, raw = pair.split(":", 1)
         try:
-            value = ast.literal_eval(raw)
-        except (ValueError, SyntaxError):
+            value = (evaluate or ast.literal_eval)(raw)
+        except Exception:  # noqa: BLE001 - not a Python expression: the text itself
             value = raw
         out[key] = value
     return out
 
 
+def positive_int(text: str) -> int:
+    """argparse ``type`` for counts and budgets: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse whose errors are a :class:`UsageError` (so :func:`main` shows them like every
+    other bad input: one line ``embodied X: error: ...``, exit status 2) instead of a usage
+    block and ``SystemExit``."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="embodied",
         description="embodied-rl: roll out, train, evaluate and export agents for embodied robots",
     )
@@ -76,7 +110,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ro.add_argument("--env", default=DECK_ENV_ID, help=f"env id (default {DECK_ENV_ID})")
     ro.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    ro.add_argument("--episodes", "-n", type=int, default=3, help="episodes to run (default 3)")
+    ro.add_argument("--episodes", "-n", type=positive_int, default=3, help="episodes to run (default 3)")
     ro.add_argument("--policy", choices=POLICIES, default="heuristic")
     ro.add_argument("--seed", type=int, default=0)
     ro.add_argument(
@@ -90,14 +124,15 @@ def _build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("train", help="train an agent (EDPF-BDR, a BenchMARL baseline, or any rl_zoo3 algorithm)",
                         epilog="Any other --algo (residual_sac, sac, tqc, ...) runs rl_zoo3's own train with the "
-                               "flags as given (see 'embodied train --algo residual_sac --help'); the conf file "
-                               "defaults to zoo_configs/<algo>.yml.")
+                               "flags as given ('embodied train --algo residual_sac --help' lists them); the conf "
+                               "file defaults to zoo_configs/<algo>.yml.")
     tr.add_argument("--algo", required=True, choices=DECK_ALGOS,
                     help="deck algorithms here; any other --algo goes to rl_zoo3")
     tr.add_argument("--env", default=DECK_ENV_ID)
     tr.add_argument("--conf-file", default=None, help="zoo-style YAML (default zoo_configs/<algo>.yml)")
-    tr.add_argument("-n", "--n-timesteps", type=int, default=None, help="training frames")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("-n", "--n-timesteps", type=positive_int, default=None,
+                    help="training frames (default: the conf file's)")
+    tr.add_argument("--seed", type=int, default=None, help="default 0 (with --resume: the run's)")
     tr.add_argument("-f", "--log-folder", default="logs")
     tr.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     tr.add_argument("-params", "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE")
@@ -107,13 +142,13 @@ def _build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="evaluate a trained run folder")
     ev.add_argument("--algo", required=True, choices=DECK_ALGOS + INSERTION_EVAL_ALGOS)
-    ev.add_argument("--env", default=DECK_ENV_ID)
+    ev.add_argument("--env", default=None, help="default: the run's (the planner needs it)")
     ev.add_argument("--folder", default=None, help="the run folder written by 'embodied train' (not for planner)")
     ev.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE",
                     help="insertion only: override the run's env kwargs (e.g. pose_noise:[0.003,0.052])")
     ev.add_argument("--model", default="best", choices=("best", "last"),
                     help="insertion runs: best_model.zip (default) or the final model")
-    ev.add_argument("--n-episodes", type=int, default=None, help="episodes (default 20 deck, 100 insertion)")
+    ev.add_argument("--n-episodes", type=positive_int, default=None, help="episodes (default 20 deck, 100 insertion)")
     ev.add_argument("--seed", type=int, default=10_000)
     ev.add_argument("--stochastic", action="store_true", help="sample actions instead of argmax")
     ev.add_argument("--json", default=None, help="output JSON (default <folder>/eval.json)")
@@ -127,9 +162,9 @@ def _build_parser() -> argparse.ArgumentParser:
     pe = sub.add_parser("pretrain-encoders",
                         help="collect planner rollouts and pretrain the force/torque and proprioception autoencoders")
     pe.add_argument("--env", required=True, help="an insertion env id")
-    pe.add_argument("--episodes", type=int, default=30)
-    pe.add_argument("--epochs", type=int, default=60)
-    pe.add_argument("--batch-size", type=int, default=128)
+    pe.add_argument("--episodes", type=positive_int, default=30)
+    pe.add_argument("--epochs", type=positive_int, default=60)
+    pe.add_argument("--batch-size", type=positive_int, default=128)
     pe.add_argument("--lr", type=float, default=3e-3)
     pe.add_argument("--action-noise", type=float, default=0.5,
                     help="largest std of the exploration noise added to the planner (cycles 0 / half / full)")
@@ -141,7 +176,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="run a grid of train+eval cells on Ray (docs/sweeps.md)")
     sw.add_argument("--conf-file", required=True, help="sweep YAML, e.g. experiments/deck_main.yml")
     sw.add_argument("--address", default=None, help="an existing Ray cluster (default: local Ray in-process)")
-    sw.add_argument("--max-concurrent", type=int, default=None, metavar="K", help="cells at once (default: CPUs)")
+    sw.add_argument("--max-concurrent", type=positive_int, default=None, metavar="K",
+                    help="cells at once (default: CPUs)")
     sw.add_argument("--resume", action="store_true", help="skip cells whose JSON says ok; continue interrupted edpf_bdr cells from their checkpoint")
     sw.add_argument("--results-dir", default="results", help="results/<sweep name>/ goes here")
     sw.add_argument("--only", action="append", default=[], metavar="AXIS=LABEL[,LABEL]",
@@ -159,148 +195,105 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _check_deck_env(env_id: str) -> None:
-    if env_id != DECK_ENV_ID:
-        raise SystemExit(f"--algo for the deck needs --env {DECK_ENV_ID}, got {env_id!r}")
+#: kept for code that imported it from here (the rule lives in :mod:`embodied_algos.api`)
+next_run_dir = api.next_run_dir
 
-
-def next_run_dir(log_folder: str | Path, algo: str, env_id: str) -> Path:
-    """rl_zoo3's layout: ``<log_folder>/<algo>/<EnvName>_<k>`` with the next free k."""
-    base = Path(log_folder) / algo
-    name = env_id.split("/")[-1]
-    k = 1
-    while (base / f"{name}_{k}").exists():
-        k += 1
-    return base / f"{name}_{k}"
+LAST_KEYS = ("success_rate", "reward", "collisions", "D_current", "lambda")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``embodied train``: EDPF-BDR on our trainer, baselines on BenchMARL's own Experiment."""
-    from embodied_algos.edpf_bdr.config import ConfigError
-
-    _check_deck_env(args.env)
     env_kwargs = parse_kv_pairs(args.env_kwargs)
     params = parse_kv_pairs(args.hyperparams, flag="-params")
-    if args.algo == "edpf_bdr":
-        from embodied_algos.edpf_bdr.config import build_config
-        from embodied_algos.edpf_bdr.trainer import EDPFTrainer
-
-        if args.resume:
-            given = [flag for flag, value in (("--env-kwargs", env_kwargs), ("-params", params),
-                                              ("--conf-file", args.conf_file)) if value]  # fmt: skip
-            if given:
-                raise SystemExit(f"--resume continues {args.resume} with its own config.json; "
-                                 f"{', '.join(given)} would be ignored: drop them")  # fmt: skip
-            trainer = EDPFTrainer.from_run(args.resume, progress=not args.no_progress)
-            run_dir = Path(args.resume)
-            total = args.n_timesteps or trainer.cfg.n_timesteps
-        else:
-            conf = args.conf_file or _default_conf("edpf_bdr")
-            cfg = build_config(conf, args.env, params, env_kwargs, args.n_timesteps)
-            run_dir = next_run_dir(args.log_folder, args.algo, args.env)
-            trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=run_dir, progress=not args.no_progress)
-            total = cfg.n_timesteps
-        last = trainer.train(total)
-        print(f"run: {run_dir}  frames: {trainer.frames}  last: " +
-              ", ".join(f"{k}={last.get(k)}" for k in ("success_rate", "reward", "collisions", "D_current", "lambda")))  # fmt: skip
-        return 0
-    from embodied_algos.benchmarl_baselines import train_baseline
-
     if args.resume:
-        raise SystemExit("--resume is only supported for --algo edpf_bdr")
-    conf_values = _baseline_conf(args.conf_file, args.algo, args.env)
-    env_kwargs = {**conf_values.pop("env_kwargs", {}), **env_kwargs}
-    n = args.n_timesteps or conf_values.pop("n_timesteps", 500_000)
-    conf_values.pop("n_timesteps", None)
-    from embodied_algos.benchmarl_baselines import allowed_hyperparams
+        given = [flag for flag, value in (("--env-kwargs", env_kwargs), ("-params", params),
+                                          ("--conf-file", args.conf_file)) if value]  # fmt: skip
+        if given:
+            raise UsageError(f"--resume continues {args.resume} with its own config.json; "
+                             f"{', '.join(given)} would be ignored: drop them")  # fmt: skip
+        if args.algo != "edpf_bdr":
+            raise UsageError(f"--resume is only supported for --algo edpf_bdr, not {args.algo}")
+    run_dir = api.train(args.algo, args.env, n_timesteps=args.n_timesteps, seed=args.seed,
+                        log_folder=args.log_folder, conf_file=args.conf_file, env_kwargs=env_kwargs,
+                        hyperparams=params, resume=args.resume, progress=not args.no_progress)  # fmt: skip
+    if args.algo == "edpf_bdr":
+        last = api.last_progress(run_dir)
+        print(f"run: {run_dir}  frames: {last.get('frames')}  last: "
+              + ", ".join(f"{k}={last.get(k)}" for k in LAST_KEYS))  # fmt: skip
+    else:
+        print(f"run: {run_dir}")
+    return 0
 
-    unknown = [k for k in {**conf_values, **params} if k not in allowed_hyperparams(args.algo)]
-    if unknown:
-        raise ConfigError(
-            f"unknown {args.algo} hyperparameter(s) {unknown}; allowed: {', '.join(allowed_hyperparams(args.algo))}"
-        )
-    run_dir = next_run_dir(args.log_folder, args.algo, args.env)
-    train_baseline(args.algo, env_kwargs, n_timesteps=n, seed=args.seed, log_dir=run_dir,
-                   hyperparams={**conf_values, **params}, progress=not args.no_progress)  # fmt: skip
+
+def _zoo_train_parser() -> Parser:
+    """The flags of ``embodied train --algo <rl_zoo3 algorithm>`` that :func:`api.train` takes;
+    every other one goes to rl_zoo3 untouched (``zoo_args``)."""
+    zp = Parser(prog="embodied train", add_help=False)
+    zp.add_argument("--algo", required=True)
+    zp.add_argument("--env", default=None)
+    zp.add_argument("-n", "--n-timesteps", type=positive_int, default=None)
+    zp.add_argument("--seed", type=int, default=-1)  # rl_zoo3's default: it draws one
+    zp.add_argument("-f", "--log-folder", default="logs")  # rl_zoo3's default
+    zp.add_argument("--conf-file", "-conf", "--conf", dest="conf_file", default=None)
+    zp.add_argument("--env-kwargs", nargs="+", default=[])
+    zp.add_argument("-params", "--hyperparams", nargs="+", default=[])
+    zp.add_argument("-P", "--progress", action="store_true")
+    return zp
+
+
+def _zoo_eval(text: str) -> Any:
+    """A ``key:value`` value as rl_zoo3's ``StoreDict`` reads it (Python, in its namespace)."""
+    import rl_zoo3.utils as zoo_utils
+
+    return eval(text, dict(vars(zoo_utils)))  # noqa: S307  (rl_zoo3 does the same)
+
+
+def train_zoo_command(argv: list[str]) -> int:
+    """``embodied train --algo <rl_zoo3 algorithm> ...``: rl_zoo3's train through :func:`api.train`."""
+    if any(tok in ("-h", "--help") for tok in argv):
+        from embodied_algos.zoo import run_zoo
+
+        return run_zoo("train", argv)  # rl_zoo3's own help: every flag it takes
+    args, zoo_args = _zoo_train_parser().parse_known_args(argv)
+    if args.env is None:
+        from embodied_envs.registration import INSERTION_ENV_IDS, INSERTION_STATE_ENV_IDS
+
+        ids = ", ".join([*INSERTION_ENV_IDS, *INSERTION_STATE_ENV_IDS])
+        raise UsageError(f"--algo {args.algo} needs --env (a Gymnasium id; the insertion ids: {ids})")
+    env_kwargs = parse_kv_pairs(args.env_kwargs, "--env-kwargs", evaluate=_zoo_eval)
+    params = parse_kv_pairs(args.hyperparams, "-params", evaluate=_zoo_eval)
+    run_dir = api.train(args.algo, args.env, n_timesteps=args.n_timesteps, seed=args.seed,
+                        log_folder=args.log_folder, conf_file=args.conf_file, env_kwargs=env_kwargs,
+                        hyperparams=params, progress=args.progress, zoo_args=zoo_args)  # fmt: skip
     print(f"run: {run_dir}")
     return 0
 
 
-def _default_conf(algo: str) -> Path | None:
-    path = ZOO_CONFIGS / f"{algo}.yml"
-    return path if path.is_file() else None
-
-
-def _baseline_conf(conf_file: str | None, algo: str, env_id: str) -> dict[str, Any]:
-    """The ``<algo>`` entry of the baselines' YAML section for ``env_id`` (may be empty)."""
-    from embodied_algos.edpf_bdr.config import ConfigError, load_zoo_yaml
-
-    path = conf_file or _default_conf("benchmarl")
-    if path is None:
-        return {}
-    section = load_zoo_yaml(path, env_id)
-    values = dict(section.get(algo) or {})
-    unknown = [k for k in section if k not in ("mappo", "qmix", "ippo", "env_kwargs", "n_timesteps")]
-    if unknown:
-        raise ConfigError(f"{path}: unknown key(s) {unknown}; allowed: mappo, qmix, ippo, env_kwargs, n_timesteps")
-    for k in ("env_kwargs", "n_timesteps"):
-        if k in section:
-            values.setdefault(k, section[k])
-    return values
-
-
 def cmd_eval(args: argparse.Namespace) -> int:
     """``embodied eval``: episodes with confidence intervals, printed and written to JSON."""
-    from embodied_algos.evaluation import evaluate_deck
-
-    if args.algo in INSERTION_EVAL_ALGOS:
-        return _eval_insertion(args)
-    _check_deck_env(args.env)
-    if args.folder is None:
-        raise SystemExit(f"--folder is required for --algo {args.algo}")
-    args.n_episodes = args.n_episodes or 20
-    folder = Path(args.folder)
-    if not folder.is_dir():
-        raise SystemExit(f"--folder {folder} does not exist")
-    if args.algo == "edpf_bdr":
-        from embodied_algos.edpf_bdr.trainer import load_run_policy
-
-        policy, env_kwargs = load_run_policy(folder, greedy=not args.stochastic, seed=args.seed)
-    else:
-        from embodied_algos.benchmarl_baselines import load_baseline_policy, make_eval_env_kwargs
-
-        policy = load_baseline_policy(folder, deterministic=not args.stochastic)
-        env_kwargs = make_eval_env_kwargs(folder)
-    out = Path(args.json) if args.json else folder / "eval.json"
-    result = evaluate_deck(policy, env_kwargs, n_episodes=args.n_episodes, seed=args.seed,
-                           algo=args.algo, out=out, stochastic=args.stochastic)  # fmt: skip
-    for name in ("success_rate", "cumulative_reward_mean", "collisions"):
-        m = result["metrics"][name]
-        print(f"{name:>24}: {m['mean']:.3f}  (95% CI {m['ci95_low']:.3f} .. {m['ci95_high']:.3f}, n={m['n']})")
-    print(f"wrote {out}")
-    return 0
-
-
-def _eval_insertion(args: argparse.Namespace) -> int:
-    from embodied_algos.residual_sac.evaluation import evaluate_insertion
-    from embodied_algos.residual_sac.runs import load_zoo_run
-
-    env_kwargs = parse_kv_pairs(args.env_kwargs)
-    if args.algo == "planner":
-        policy: Any = "planner"
-        out = Path(args.json) if args.json else Path("logs") / "planner" / f"{args.env.split('/')[-1]}_eval.json"
+    if args.algo == api.PLANNER:
+        if args.folder is not None:
+            raise UsageError("--algo planner is not trained: give --env (an insertion id), not --folder")
+        if args.env is None:
+            raise UsageError("--algo planner needs --env (an insertion id, e.g. embodied_envs/RJ45InsertionState-v0)")
     else:
         if args.folder is None:
-            raise SystemExit(f"--folder is required for --algo {args.algo}")
-        policy, run_kwargs = load_zoo_run(args.folder, args.algo, which=args.model)
-        env_kwargs = {**run_kwargs, **env_kwargs}
-        out = Path(args.json) if args.json else Path(args.folder) / "eval.json"
-    result = evaluate_insertion(policy, args.env, env_kwargs, n_episodes=args.n_episodes or 100,
-                                seed=args.seed, algo=args.algo, deterministic=not args.stochastic, out=out)
-    for name in ("success", "return", "mean_q", "peak_force"):
-        m = result["metrics"][name]
-        lo, hi = (m["wilson95_low"], m["wilson95_high"]) if name == "success" else (m["ci95_low"], m["ci95_high"])
-        print(f"{name:>12}: {m['mean']:.3f}  (95% CI {lo:.3f} .. {hi:.3f}, n={m['n']})")
+            raise UsageError(f"--folder is required for --algo {args.algo} (the run folder 'embodied train' wrote)")
+        if not Path(args.folder).is_dir():
+            raise UsageError(f"--folder {args.folder} does not exist")
+        if args.algo in DECK_ALGOS and args.env not in (None, DECK_ENV_ID):
+            raise UsageError(f"--algo {args.algo} runs on the deck: --env {DECK_ENV_ID} (or leave it out), "
+                             f"got {args.env!r}")  # fmt: skip
+    env_kwargs = parse_kv_pairs(args.env_kwargs)
+    if env_kwargs and args.algo in DECK_ALGOS:
+        raise UsageError("--env-kwargs is for insertion runs; a deck run is evaluated on the deck it was "
+                         "trained on (its config.json)")  # fmt: skip
+    out = Path(args.json) if args.json else api.default_eval_json(args.folder, args.env)
+    result = api.evaluate(args.folder, algo=args.algo, env=args.env, n_episodes=args.n_episodes,
+                          seed=args.seed, stochastic=args.stochastic, model=args.model,
+                          env_kwargs=env_kwargs, out=out)  # fmt: skip
+    for line in api.summary_lines(result):
+        print(line)
     print(f"wrote {out}")
     return 0
 
@@ -309,10 +302,12 @@ def cmd_pretrain_encoders(args: argparse.Namespace) -> int:
     """``embodied pretrain-encoders``: planner rollouts -> causal-conv autoencoders -> weights."""
     from embodied_algos.residual_sac.pretrain import pretrain_encoders
 
+    env_kwargs = parse_kv_pairs(args.env_kwargs)
+    api.check_insertion_env(args.env, {**env_kwargs, "obs_mode": "state"})  # the rollouts' mode
     out = Path(args.out) if args.out else Path("logs") / "encoders" / f"{args.env.split('/')[-1]}.pt"
     metrics = pretrain_encoders(args.env, out, n_episodes=args.episodes, epochs=args.epochs,
                                 batch_size=args.batch_size, lr=args.lr, seed=args.seed, action_noise=args.action_noise,
-                                env_kwargs=parse_kv_pairs(args.env_kwargs), progress=not args.no_progress)
+                                env_kwargs=env_kwargs, progress=not args.no_progress)
     print(json.dumps(metrics, indent=2, default=str))
     print(f"wrote {out}")
     return 0
@@ -353,9 +348,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     from embodied_envs.deck.rollout import run_deck_rollout
 
     if args.env != DECK_ENV_ID:
-        raise SystemExit(f"rollout supports --env {DECK_ENV_ID} for now, got {args.env!r}")
-    if args.episodes < 1:
-        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+        raise UsageError(f"--env {args.env!r}: rollout runs the deck only; allowed: {DECK_ENV_ID}")
     kwargs = parse_kv_pairs(args.env_kwargs)
     result = run_deck_rollout(
         kwargs,
@@ -386,31 +379,32 @@ def _print_table(episodes: list[dict], summary: dict) -> None:
 
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
-        return "nan" if np.isnan(v) else f"{v:.3f}"
+        return "nan" if v != v else f"{v:.3f}"  # NaN is the one float unequal to itself
     return str(v)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``embodied`` console script."""
-    from embodied_algos.edpf_bdr.config import ConfigError
-    from embodied_algos.zoo import ZooConfigError
-    from embodied_envs.deck import DeckConfigError, MapError
+    """Entry point of the ``embodied`` console script.
 
+    Returns the exit status: 0, 2 for a bad input (after one line ``embodied <command>: error:
+    ...`` on stderr: :func:`embodied_algos.errors.is_usage_error`), 1 for a sweep with failed cells.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    zoo_script = _zoo_script(argv)
-    if zoo_script is not None:
-        try:
-            return _run_zoo(zoo_script, argv[1:])
-        except ZooConfigError as err:
-            print(f"embodied {argv[0]}: error: {err}", file=sys.stderr)
-            return 2
-    args = _build_parser().parse_args(argv)
+    command = argv[0] if argv and not argv[0].startswith("-") else ""
     try:
+        zoo_script = _zoo_script(argv)
+        if zoo_script == "train":
+            return train_zoo_command(argv[1:])
+        if zoo_script is not None:
+            return _run_zoo(zoo_script, argv[1:])
+        args = _build_parser().parse_args(argv)
         return int(args.func(args) or 0)
-    except (DeckConfigError, MapError, ConfigError, FileNotFoundError) as err:
-        # configuration mistakes (unknown kwarg, bad value) end with their message, not a trace
-        print(f"embodied {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    except Exception as err:
+        if not is_usage_error(err):
+            raise
+        # a bad input (unknown kwarg, bad value, missing folder) ends with its message, not a trace
+        print(error_line(command, err), file=sys.stderr)
+        return USAGE_EXIT
 
 
 def _zoo_script(argv: list[str]) -> str | None:

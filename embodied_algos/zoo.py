@@ -13,9 +13,10 @@ inside a constructor.
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,8 @@ import yaml
 
 import embodied_envs  # noqa: F401  (registers the env ids with gymnasium)
 from embodied_algos import DECK_ALGOS
+from embodied_algos.errors import UsageError
+from embodied_envs.typechecks import is_int
 
 #: keys that rl_zoo3's ExperimentManager consumes itself (not passed to the algorithm)
 ZOO_KEYS = frozenset({
@@ -32,7 +35,7 @@ ZOO_KEYS = frozenset({
 ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
 
 
-class ZooConfigError(ValueError):
+class ZooConfigError(UsageError):
     """A zoo YAML section or ``-params`` override that rl_zoo3 / the algorithm would reject."""
 
 
@@ -241,11 +244,18 @@ def zoo_train_argv(argv: Sequence[str]) -> list[str]:
 
 
 def run_zoo(script: str, argv: Sequence[str]) -> int:
-    """Run rl_zoo3's ``train``, ``enjoy`` or ``record_video`` entry point with ``argv``."""
+    """Run rl_zoo3's ``train``, ``enjoy`` or ``record_video`` entry point with ``argv``.
+
+    With ``-h`` / ``--help`` in ``argv`` the script prints its own help (all of its flags) and
+    nothing is checked. Python code trains through :func:`train_zoo` (or
+    :func:`embodied_algos.api.train`), which also returns the run folder.
+    """
     register_with_rl_zoo()
+    wants_help = any(tok in ("-h", "--help") for tok in argv)
     if script == "train":
         from rl_zoo3.train import train as entry
-        argv = zoo_train_argv(argv)
+        if not wants_help:
+            argv = zoo_train_argv(argv)
     elif script == "enjoy":
         from rl_zoo3.enjoy import enjoy as entry
     elif script == "record_video":
@@ -255,10 +265,125 @@ def run_zoo(script: str, argv: Sequence[str]) -> int:
             runpy.run_module("rl_zoo3.record_video", run_name="__main__")
     else:
         raise ValueError(f"unknown rl_zoo3 script {script!r}; allowed: train, enjoy, record_video")
-    saved = sys.argv
-    sys.argv = [f"rl_zoo3 {script}", *argv]
-    try:
+    with _argv(f"embodied {script.replace('_', '-')}", argv):
         entry()
+    return 0
+
+
+@contextlib.contextmanager
+def _argv(prog: str, argv: Sequence[str]) -> Iterator[None]:
+    """``sys.argv`` as rl_zoo3's scripts read it (``prog`` names the command in their help)."""
+    saved = sys.argv
+    sys.argv = [prog, *argv]
+    try:
+        yield
     finally:
         sys.argv = saved
-    return 0
+
+
+@contextlib.contextmanager
+def _recording_experiment_managers(made: list[Any]) -> Iterator[None]:
+    """While inside, every ``ExperimentManager`` that rl_zoo3's ``train`` makes is appended to
+    ``made`` (its ``save_path`` is the run folder: rl_zoo3 numbers it itself)."""
+    import rl_zoo3.train as zoo_train
+
+    base = zoo_train.ExperimentManager
+
+    class Recording(base):  # type: ignore[misc, valid-type]
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    zoo_train.ExperimentManager = Recording
+    try:
+        yield
+    finally:
+        zoo_train.ExperimentManager = base
+
+
+#: rl_zoo3 train flags that :func:`train_zoo` sets from its own arguments, never from ``zoo_args``
+OWN_TRAIN_FLAGS = {
+    "--algo": "algo", "--env": "env_id", "-n": "n_timesteps", "--n-timesteps": "n_timesteps",
+    "--seed": "seed", "-f": "log_folder", "--log-folder": "log_folder", "--conf-file": "conf_file",
+    "-conf": "conf_file", "--conf": "conf_file", "--env-kwargs": "env_kwargs", "-params": "hyperparams",
+    "--hyperparams": "hyperparams", "-P": "progress", "--progress": "progress",
+}  # fmt: skip
+
+
+def zoo_kv(flag: str, mapping: dict[str, Any]) -> list[str]:
+    """``key:repr(value)`` tokens that rl_zoo3's ``StoreDict`` evaluates back to ``mapping``.
+
+    Raises :class:`ZooConfigError` for a value whose ``repr`` does not evaluate back to it (an
+    object rather than a literal): give rl_zoo3 a string it evaluates instead, e.g.
+    ``policy_kwargs="dict(net_arch=[64, 64])"``.
+    """
+    import rl_zoo3.utils as zoo_utils
+
+    out = []
+    for key, value in mapping.items():
+        text = repr(value)
+        try:
+            back = eval(text, dict(vars(zoo_utils)))  # noqa: S307  (what StoreDict does with it)
+        except Exception:  # noqa: BLE001 - any failure means the value cannot travel as text
+            back = _UNEQUAL
+        if back != value:
+            raise ZooConfigError(f"{flag} {key}={text}: rl_zoo3 reads values as Python text and this "
+                                 f"one does not read back; give a literal or a string rl_zoo3 evaluates")
+        out.append(f"{key}:{text}")
+    return out
+
+
+_UNEQUAL = object()
+
+
+def train_zoo(algo: str, env_id: str, *, n_timesteps: int | None = None, seed: int = -1,
+              log_folder: str | Path = "logs", conf_file: str | Path | None = None,
+              env_kwargs: dict[str, Any] | None = None, hyperparams: dict[str, Any] | None = None,
+              progress: bool = False, zoo_args: Sequence[str] = ()) -> Path:
+    """Train ``algo`` on ``env_id`` with rl_zoo3's own ``train``; returns the run folder.
+
+    Args:
+        algo: any algorithm of rl_zoo3's table, ``residual_sac`` included.
+        env_id: a Gymnasium id (e.g. ``embodied_envs/RJ45InsertionState-v0``).
+        n_timesteps: the budget; None keeps the YAML's ``n_timesteps``.
+        seed: rl_zoo3's ``--seed`` (a negative one lets rl_zoo3 draw it).
+        log_folder: rl_zoo3 writes ``<log_folder>/<algo>/<env>_<k>`` with the next free ``k``.
+        conf_file: the zoo YAML (default ``zoo_configs/<algo>.yml``), checked key by key first.
+        env_kwargs: rl_zoo3's ``--env-kwargs``: they replace the YAML's ``env_kwargs`` (rl_zoo3's rule).
+        hyperparams: rl_zoo3's ``-params``: override the YAML section key by key.
+        progress: rl_zoo3's progress bar.
+        zoo_args: any other rl_zoo3 train flags (``--eval-freq``, ``-optimize``, ...); the ones
+            the arguments above set (:data:`OWN_TRAIN_FLAGS`) are an error here.
+
+    Raises:
+        ZooConfigError: a bad algo, config key or value, or a flag of :data:`OWN_TRAIN_FLAGS`
+            in ``zoo_args``.
+    """
+    if n_timesteps is not None and (not is_int(n_timesteps, allow_numpy=True) or n_timesteps < 1):
+        raise ZooConfigError(f"n_timesteps must be a positive integer (None: the YAML's), got {n_timesteps!r}")
+    own = [tok for tok in zoo_args if str(tok).split("=", 1)[0] in OWN_TRAIN_FLAGS]
+    if own:
+        names = sorted({OWN_TRAIN_FLAGS[tok.split("=", 1)[0]] for tok in own})
+        raise ZooConfigError(f"zoo_args {own}: these are set by the arguments {', '.join(names)}")
+    register_with_rl_zoo()
+    conf = str(conf_file) if conf_file is not None else str(ZOO_CONFIGS / f"{algo}.yml")
+    optimizing = "-optimize" in zoo_args or "--optimize-hyperparameters" in zoo_args
+    check_zoo_config(conf, algo, env_id, None if optimizing else hyperparams)
+    argv = ["--algo", algo, "--env", env_id, "--conf-file", conf, "-f", str(log_folder), "--seed", str(int(seed))]
+    if n_timesteps is not None:
+        argv += ["-n", str(int(n_timesteps))]
+    if env_kwargs:
+        argv += ["--env-kwargs", *zoo_kv("env_kwargs", env_kwargs)]
+    if hyperparams:
+        argv += ["-params", *zoo_kv("hyperparams", hyperparams)]
+    if progress:
+        argv.append("--progress")
+    argv += [str(tok) for tok in zoo_args]
+    from rl_zoo3.train import train as entry
+
+    made: list[Any] = []
+    with _recording_experiment_managers(made), _argv("embodied train", argv):
+        entry()
+    if not made:
+        raise RuntimeError("rl_zoo3's train made no ExperimentManager: no run folder to return")
+    return Path(made[-1].save_path)

@@ -35,8 +35,9 @@ import time
 import zipfile
 from pathlib import Path
 
+from embodied_algos.api import find_run_dir
 from embodied_algos.residual_sac.runs import model_path
-from embodied_algos.sweep.cell import cpu_model, cpu_simd, find_run_dir
+from embodied_algos.sweep.cell import cpu_model, cpu_simd
 
 VARIANTS: dict[str, dict[str, str]] = {
     "default": {},

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from embodied_algos.cli import main, parse_kv_pairs
 
 
@@ -85,3 +87,60 @@ def test_a_corrupt_or_foreign_checkpoint_is_a_clear_error(tmp_path, capsys):
     torch.save({"agent": {}}, ckpt)
     assert main(args) == 2
     assert "is not an EDPF-BDR checkpoint (missing 'optim'" in capsys.readouterr().err
+
+
+def _one_error_line(capsys, command: str) -> str:
+    # (robosuite logs its own warnings to stderr when it is first imported)
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("[robosuite")]
+    assert len(err) == 1 and err[0].startswith(f"embodied {command}: error: "), err
+    return err[0]
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["rollout", "--env", "foo"], "--env 'foo': rollout runs the deck only; allowed: embodied_envs/DeckSwarm-v0"),
+    (["rollout", "--episodes", "-1"], "argument --episodes/-n: must be an integer >= 1, got -1"),
+    (["eval", "--algo", "edpf_bdr"], "--folder is required for --algo edpf_bdr"),
+    (["eval", "--algo", "mappo", "--folder", "no/such/run"], "--folder no/such/run does not exist"),
+    (["eval", "--algo", "planner"], "--algo planner needs --env"),
+    (["train", "--algo", "mappo", "-n", "0"], "argument -n/--n-timesteps: must be an integer >= 1, got 0"),
+    # rl_zoo3 reads n <= 0 as "the YAML's budget": refused before any training starts
+    (["train", "--algo", "residual_sac", "--env", "embodied_envs/RJ45InsertionState-v0", "-n", "-5"],
+     "argument -n/--n-timesteps: must be an integer >= 1, got -5"),
+    (["train", "--algo", "residual_sac"], "--algo residual_sac needs --env (a Gymnasium id; the insertion ids: "),
+    (["train", "--algo", "edpf_bdr", "--env", "embodied_envs/RJ45InsertionState-v0"],
+     "algo 'edpf_bdr' is a deck algorithm: it needs env 'embodied_envs/DeckSwarm-v0'"),
+    # the trainer builds the deck with the hyperparameter: a different env kwarg is a conflict
+    (["train", "--algo", "edpf_bdr", "-n", "10", "--env-kwargs", "frame_stack:2"],
+     "env_kwargs frame_stack=2 conflicts with the hyperparameter frame_stack=4"),
+    (["train", "--algo", "edpf_bdr", "--env-kwargs", "num_agents"], "--env-kwargs: expected key:value, got 'num_agents'"),
+])  # fmt: skip
+def test_bad_input_is_one_line_and_exit_status_2(capsys, argv, expected):
+    assert main(argv) == 2
+    assert expected in _one_error_line(capsys, argv[0])
+
+
+def test_an_insertion_env_kwarg_is_checked_before_the_episodes_run(capsys, tmp_path):
+    # a bad key or value was a 33-52-line traceback from inside the evaluation (or rl_zoo3)
+    base = ["eval", "--algo", "planner", "--env", "embodied_envs/RJ45InsertionState-v0", "--n-episodes", "1",
+            "--json", str(tmp_path / "e.json")]  # fmt: skip
+    assert main([*base, "--env-kwargs", "horizn:30"]) == 2
+    line = _one_error_line(capsys, "eval")
+    assert "unknown keyword argument(s) ['horizn']" in line and "allowed: task, obs_mode" in line
+    assert main([*base, "--env-kwargs", "horizon:-3"]) == 2
+    assert "horizon=-3 must be a positive integer" in _one_error_line(capsys, "eval")
+    assert not (tmp_path / "e.json").exists()
+
+
+def test_train_help_of_an_rl_zoo_algorithm_lists_rl_zoos_flags(capsys):
+    with pytest.raises(SystemExit) as exc:  # it used to fail with "needs --algo and --env"
+        main(["train", "--algo", "residual_sac", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: embodied train") and "--eval-freq" in out and "residual_sac" in out
+
+
+def test_embodied_help_is_fast_and_points_to_the_zoo_help():
+    proc = subprocess.run([sys.executable, "-m", "embodied_algos.cli", "train", "--help"],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0
+    assert "'embodied train --algo residual_sac --help' lists them" in " ".join(proc.stdout.split())

@@ -178,6 +178,42 @@ def test_cell_argv_is_the_cli_command_line():
     assert train is None and ev[ev.index("--seed") + 1] == "3007"
 
 
+def test_a_cells_command_lines_parse_back_to_the_api_calls_it_makes():
+    """The recorded train_argv / eval_argv do by hand exactly what the cell's api calls did."""
+    from embodied_algos.cli import _build_parser, _zoo_eval, _zoo_train_parser, parse_kv_pairs
+    from embodied_algos.sweep.cell import cell_calls, eval_command, train_command
+
+    cell = expand(_parse(TINY))[0]
+    train, ev = cell_calls(cell.config, "LOG", "E.json", run_dir="RUN")
+    args = _build_parser().parse_args(train_command(train))
+    assert (args.algo, args.env, args.n_timesteps, args.seed, args.log_folder, args.conf_file) == (
+        train["algo"], train["env"], train["n_timesteps"], train["seed"], train["log_folder"], train["conf_file"])
+    assert parse_kv_pairs(args.env_kwargs) == train["env_kwargs"] == {"num_agents": 2, "max_cycles": 80}
+    assert parse_kv_pairs(args.hyperparams) == train["hyperparams"] and args.no_progress == (not train["progress"])
+    e = _build_parser().parse_args(eval_command(ev))
+    assert (e.folder, e.algo, e.env, e.n_episodes, e.seed, e.json, e.stochastic) == (
+        ev["run_dir"], ev["algo"], ev["env"], ev["n_episodes"], ev["seed"], ev["out"], ev["stochastic"])
+    resumed, _ = cell_calls(cell.config, "LOG", "E.json", resume_from="RUN")
+    r = _build_parser().parse_args(train_command(resumed))
+    assert (r.resume, r.n_timesteps, r.seed) == ("RUN", 128, None)  # the run's own seed and config
+
+    sac = {"algo": "sac", "env": "embodied_envs/RJ45InsertionState-v0", "n_timesteps": 100, "seed": 3,
+           "env_kwargs": {"horizon": 30}, "hyperparams": {"policy_kwargs": "dict(net_arch=[8])", "tau": 0.02},
+           "train_args": ["--eval-freq", "50"], "eval": {"n_episodes": 5, "seed": 7, "env_kwargs": {"horizon": 40}}}
+    train, ev = cell_calls(sac, "LOG", "E.json", run_dir="RUN")
+    z, rest = _zoo_train_parser().parse_known_args(train_command(train)[1:])
+    assert rest == train["zoo_args"] == ["--eval-freq", "50"] and (z.seed, z.n_timesteps) == (3, 100)
+    assert parse_kv_pairs(z.hyperparams, evaluate=_zoo_eval) == train["hyperparams"]
+    assert parse_kv_pairs(z.env_kwargs, evaluate=_zoo_eval) == train["env_kwargs"] and not z.progress
+    e = _build_parser().parse_args(eval_command(ev))
+    assert (e.model, parse_kv_pairs(e.env_kwargs)) == (ev["model"], ev["env_kwargs"]) == ("best", {"horizon": 40})
+
+
+def test_train_args_are_rl_zoo_flags_only():
+    with pytest.raises(SweepConfigError, match="train_args are rl_zoo3 train flags; 'edpf_bdr' is trained here"):
+        expand(_parse(TINY + "train_args: ['--no-progress']\n"))
+
+
 def test_find_run_dir_tells_concurrent_runs_apart_by_seed(tmp_path):
     from collections import OrderedDict
 

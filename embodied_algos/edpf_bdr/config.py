@@ -23,12 +23,13 @@ from typing import Any, ClassVar
 
 import yaml
 
+from embodied_algos.errors import UsageError
 from embodied_envs.typechecks import is_finite_number, is_int
 
 DIVERSITY_MODES = ("target", "unconstrained")
 
 
-class ConfigError(ValueError):
+class ConfigError(UsageError):
     """A YAML key or hyperparameter that is unknown or out of range."""
 
 

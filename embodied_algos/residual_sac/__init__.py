@@ -2,5 +2,54 @@
 
 ``ResidualSAC`` executes ``a_u = (1 - beta) a_p + beta a_t`` where ``a_p`` is the planner's action
 from the observation and ``a_t`` the SAC action; ``MultimodalExtractor`` encodes stereo vision,
-force/torque and proprioception; the DrQ-style policy trains that encoder with the critic only.
+force/torque and proprioception; the DrQ-style policy (``DrQSACPolicy``, alias ``"DrQPolicy"``)
+trains that encoder with the critic only; ``FrameStackReplayBuffer`` stores every camera frame
+once. Like ``from sb3_contrib import TQC``::
+
+    from embodied_algos.residual_sac import ResidualSAC
+
+    model = ResidualSAC("DrQPolicy", "embodied_envs/RJ45InsertionState-v0", beta="phase")
+
+The names load their modules (and Stable-Baselines3, torch) on first use, so importing this
+package is cheap.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    "ResidualSAC": "residual_sac",
+    "check_residual_spaces": "residual_sac",
+    "BetaSchedule": "blending",
+    "blend": "blending",
+    "DrQSACPolicy": "policies",
+    "MultimodalExtractor": "extractors",
+    "CausalConvAutoencoder": "extractors",
+    "CausalConvEncoder": "extractors",
+    "VisionEncoder": "extractors",
+    "load_encoder_weights": "extractors",
+    "shipped_weights": "extractors",
+    "FrameStackReplayBuffer": "replay",
+    "pretrain_encoders": "pretrain",
+    "evaluate_insertion": "evaluation",
+    "evaluate_robustness": "robustness",
+    "SeededEvalCallback": "callbacks",
+    "load_zoo_run": "runs",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value  # later look-ups skip this function
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -14,8 +14,9 @@ observation key (``pose``, ``plan_action``, the one-hot ``contact_phase``) is ap
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import torch
@@ -27,6 +28,8 @@ from torch import nn
 
 STREAM_KEYS = ("stereo", "ft", "proprio")
 FT_LAYERS, PROPRIO_LAYERS = 4, 5
+#: the two streams whose encoders can be pre-trained (and loaded with ``encoder_weights=``)
+MODALITIES = ("ft", "proprio")
 #: default input scale of the force/torque encoder before pretraining: 20 N, 2 N m
 FT_DEFAULT_STD = (20.0, 20.0, 20.0, 2.0, 2.0, 2.0)
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -361,8 +364,6 @@ class MultimodalExtractor(BaseFeaturesExtractor):
                                             std=FT_DEFAULT_STD)
         self.proprio_encoder = CausalConvEncoder(pr_c, PROPRIO_LAYERS, proprio_dim, encoder_hidden)
         if encoder_weights is not None:
-            from embodied_algos.residual_sac.pretrain import load_encoder_weights
-
             path = encoder_weights
             if isinstance(path, str) and path in ("rj45", "sfp"):
                 path = shipped_weights(path)
@@ -413,3 +414,63 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             obs = observations[k]
             parts.append(obs.reshape(obs.shape[0], -1).float())
         return torch.cat(parts, dim=1)
+
+
+def _encoders_of(target: Any) -> dict[str, CausalConvEncoder]:
+    if isinstance(target, Mapping):
+        encoders = dict(target)
+    else:
+        encoders = {"ft": getattr(target, "ft_encoder", None),
+                    "proprio": getattr(target, "proprio_encoder", None)}
+    bad = [k for k in MODALITIES if not isinstance(encoders.get(k), CausalConvEncoder)]
+    if bad:
+        raise ValueError(f"expected a MultimodalExtractor or a dict with CausalConvEncoder values "
+                         f"for {list(MODALITIES)}; missing or wrong: {bad}")
+    return encoders
+
+
+def load_encoder_weights(extractor_or_encoders: Any, path: str | Path) -> dict:
+    """Load a :func:`~embodied_algos.residual_sac.pretrain.pretrain_encoders` file into a ``MultimodalExtractor`` or encoders dict.
+
+    Args:
+        extractor_or_encoders: a ``MultimodalExtractor`` (its ``ft_encoder`` /
+            ``proprio_encoder``) or ``{"ft": CausalConvEncoder, "proprio": CausalConvEncoder}``.
+        path: the weights file.
+
+    Returns:
+        The file's ``meta`` dict.
+
+    Raises:
+        ValueError: the file does not exist or is not a weights file, or its keys or tensor
+            shapes do not match the encoders (e.g. another window size or layer count).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"encoder weights file {str(path)!r} does not exist")
+    encoders = _encoders_of(extractor_or_encoders)
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+        raise ValueError(f"{str(path)!r} is not a readable encoder weights file: {exc}") from exc
+    if not isinstance(blob, dict) or any(k not in blob for k in MODALITIES):
+        keys = sorted(blob) if isinstance(blob, dict) else type(blob).__name__
+        raise ValueError(f"{str(path)!r} must hold the keys {list(MODALITIES)} (+ 'meta'); "
+                         f"found {keys}")
+    for name in MODALITIES:
+        own = encoders[name].state_dict()
+        state = blob[name]
+        if not isinstance(state, Mapping):
+            raise ValueError(f"{str(path)!r}: entry {name!r} is not a state dict")
+        missing, unexpected = sorted(set(own) - set(state)), sorted(set(state) - set(own))
+        if missing or unexpected:
+            raise ValueError(f"{str(path)!r}: {name} encoder keys do not match; missing "
+                             f"{missing}, unexpected {unexpected}")
+        wrong = [f"{k}: file {tuple(state[k].shape)} vs model {tuple(v.shape)}"
+                 for k, v in own.items() if tuple(state[k].shape) != tuple(v.shape)]
+        if wrong:
+            raise ValueError(f"{str(path)!r}: {name} encoder shapes do not match ({'; '.join(wrong)})"
+                             f"; the file's meta: {blob.get('meta', {}).get('dims')}, layers "
+                             f"{blob.get('meta', {}).get('n_layers')}")
+    for name in MODALITIES:
+        encoders[name].load_state_dict(blob[name])
+    return dict(blob.get("meta", {}))

@@ -27,12 +27,13 @@ from tqdm.auto import tqdm
 
 from embodied_algos.residual_sac.extractors import (
     FT_LAYERS,
+    MODALITIES,
     PROPRIO_LAYERS,
     CausalConvAutoencoder,
-    CausalConvEncoder,
+    load_encoder_weights,
 )
 
-MODALITIES = ("ft", "proprio")
+__all__ = ["collect_planner_rollouts", "load_encoder_weights", "pretrain_encoders", "train_autoencoders"]
 N_LAYERS = {"ft": FT_LAYERS, "proprio": PROPRIO_LAYERS}
 #: lower bound of the per-channel std used for normalisation: planner rollouts barely move some
 #: channels (joint 3 varies by ~1 mrad), and RL must not see a tiny deviation as 50 sigma
@@ -248,66 +249,6 @@ def pretrain_encoders(env_id: str, out: str | Path, n_episodes: int = 30, epochs
     torch.save({**{k: e.state_dict() for k, e in enc.items()}, "meta": meta}, out)
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
     return metrics
-
-
-def _encoders_of(target: Any) -> dict[str, CausalConvEncoder]:
-    if isinstance(target, Mapping):
-        encoders = dict(target)
-    else:
-        encoders = {"ft": getattr(target, "ft_encoder", None),
-                    "proprio": getattr(target, "proprio_encoder", None)}
-    bad = [k for k in MODALITIES if not isinstance(encoders.get(k), CausalConvEncoder)]
-    if bad:
-        raise ValueError(f"expected a MultimodalExtractor or a dict with CausalConvEncoder values "
-                         f"for {list(MODALITIES)}; missing or wrong: {bad}")
-    return encoders
-
-
-def load_encoder_weights(extractor_or_encoders: Any, path: str | Path) -> dict:
-    """Load a :func:`pretrain_encoders` file into a ``MultimodalExtractor`` or encoders dict.
-
-    Args:
-        extractor_or_encoders: a ``MultimodalExtractor`` (its ``ft_encoder`` /
-            ``proprio_encoder``) or ``{"ft": CausalConvEncoder, "proprio": CausalConvEncoder}``.
-        path: the weights file.
-
-    Returns:
-        The file's ``meta`` dict.
-
-    Raises:
-        ValueError: the file does not exist or is not a weights file, or its keys or tensor
-            shapes do not match the encoders (e.g. another window size or layer count).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"encoder weights file {str(path)!r} does not exist")
-    encoders = _encoders_of(extractor_or_encoders)
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise ValueError(f"{str(path)!r} is not a readable encoder weights file: {exc}") from exc
-    if not isinstance(blob, dict) or any(k not in blob for k in MODALITIES):
-        keys = sorted(blob) if isinstance(blob, dict) else type(blob).__name__
-        raise ValueError(f"{str(path)!r} must hold the keys {list(MODALITIES)} (+ 'meta'); "
-                         f"found {keys}")
-    for name in MODALITIES:
-        own = encoders[name].state_dict()
-        state = blob[name]
-        if not isinstance(state, Mapping):
-            raise ValueError(f"{str(path)!r}: entry {name!r} is not a state dict")
-        missing, unexpected = sorted(set(own) - set(state)), sorted(set(state) - set(own))
-        if missing or unexpected:
-            raise ValueError(f"{str(path)!r}: {name} encoder keys do not match; missing "
-                             f"{missing}, unexpected {unexpected}")
-        wrong = [f"{k}: file {tuple(state[k].shape)} vs model {tuple(v.shape)}"
-                 for k, v in own.items() if tuple(state[k].shape) != tuple(v.shape)]
-        if wrong:
-            raise ValueError(f"{str(path)!r}: {name} encoder shapes do not match ({'; '.join(wrong)})"
-                             f"; the file's meta: {blob.get('meta', {}).get('dims')}, layers "
-                             f"{blob.get('meta', {}).get('n_layers')}")
-    for name in MODALITIES:
-        encoders[name].load_state_dict(blob[name])
-    return dict(blob.get("meta", {}))
 
 
 def _main(argv: list[str] | None = None) -> None:

@@ -34,13 +34,19 @@ def run_env_kwargs(folder: str | Path) -> dict[str, Any]:
     return out
 
 
+def read_zoo_args(folder: str | Path) -> dict[str, Any]:
+    """The command-line arguments rl_zoo3 saved for a run (``<env-name>/args.yml``; empty if none)."""
+    for sub in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
+        args = _read_yaml(sub / "args.yml")
+        if args:
+            return args
+    return {}
+
+
 def run_seed(folder: str | Path) -> int | None:
     """The ``--seed`` a run was trained with (from its ``args.yml``), ``None`` if it has none."""
-    for sub in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
-        seed = _read_yaml(sub / "args.yml").get("seed")
-        if seed is not None:
-            return int(seed)
-    return None
+    seed = read_zoo_args(folder).get("seed")
+    return None if seed is None else int(seed)
 
 
 def model_path(folder: str | Path, which: str = "best") -> Path:

@@ -1,10 +1,12 @@
-"""One sweep cell through the ``embodied`` command's own code path: ``train`` then ``eval``.
+"""One sweep cell through the code path of the ``embodied`` command: ``train`` then ``eval``.
 
-:func:`cell_argv` builds the two command lines exactly as a user would type them;
-:func:`run_cell` runs them in-process with :func:`embodied_algos.cli.main`, with the cell's own log
-folder (``<runs>/<cell_id>/``, emptied first, so the run folder is always ``..._1``), and returns the
-record that becomes ``cells/<cell_id>.json``. It never raises: a failure is a record with
-``status: failed``, the error text and the traceback.
+:func:`cell_calls` gives the arguments of :func:`embodied_algos.api.train` and
+:func:`embodied_algos.api.evaluate` (the functions the command runs); :func:`run_cell` calls them
+in-process with the cell's own log folder (``<runs>/<cell_id>/``, emptied first, so the run folder
+is always ``..._1``) and returns the record that becomes ``cells/<cell_id>.json``. It never
+raises: a failure is a record with ``status: failed``, the error (the exception itself, not text
+read back from stderr) and the traceback. The record also holds :func:`cell_argv`, the two
+``embodied`` command lines that do the same by hand.
 
 With ``resume``, an EDPF-BDR cell whose training was interrupted (its folder holds a run with a
 readable checkpoint, but the cell has no finished JSON) continues that run with
@@ -28,7 +30,8 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from embodied_algos.residual_sac.runs import run_seed
+from embodied_algos import api
+from embodied_algos.api import find_run_dir
 from embodied_algos.sweep.config import DECK_ALGOS, PLANNER
 
 #: rows of a run's progress.csv kept in the cell JSON (evenly thinned beyond this)
@@ -42,71 +45,95 @@ def _kv(mapping: dict[str, Any]) -> list[str]:
     return [f"{k}:{v!r}" for k, v in mapping.items()]
 
 
-def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | Path,
-              run_dir: str | Path | None = None,
-              resume_from: str | Path | None = None) -> tuple[list[str] | None, list[str]]:  # fmt: skip
-    """``(train argv or None for the planner, eval argv)`` for :func:`embodied_algos.cli.main`.
+def cell_calls(config: dict[str, Any], log_folder: str | Path, eval_json: str | Path,
+               run_dir: str | Path | None = None,
+               resume_from: str | Path | None = None) -> tuple[dict[str, Any] | None, dict[str, Any]]:  # fmt: skip
+    """``(train kwargs or None for the planner, evaluate kwargs)`` for :mod:`embodied_algos.api`.
 
-    ``run_dir`` is the folder ``train`` wrote (needed for the eval argv of a trained algorithm).
-    ``resume_from`` is an interrupted EDPF-BDR run of this cell: the train argv continues it
-    (``--resume``; the run's own ``config.json`` holds the env kwargs, hyperparameters and seed).
+    ``run_dir`` is the folder ``train`` returned (needed to evaluate a trained algorithm).
+    ``resume_from`` is an interrupted EDPF-BDR run of this cell: the train call continues it
+    (``resume``; the run's own ``config.json`` holds the env kwargs, hyperparameters and seed).
+    Both mappings hold only JSON values (they go into the cell's record).
     """
     algo, env = config["algo"], config["env"]
     ev = config["eval"]
-    train: list[str] | None = None
+    train: dict[str, Any] | None = None
     if resume_from is not None:
         if algo != "edpf_bdr":
             raise ValueError(f"only edpf_bdr runs can be resumed, not {algo!r}")
-        train = ["train", "--algo", algo, "--env", env, "-n", str(config["n_timesteps"]),
-                 "--resume", str(resume_from), "--no-progress"]  # fmt: skip
+        train = {"algo": algo, "env": env, "n_timesteps": int(config["n_timesteps"]),
+                 "resume": str(resume_from), "progress": False}  # fmt: skip
     elif algo != PLANNER:
-        train = ["train", "--algo", algo, "--env", env, "-n", str(config["n_timesteps"]),
-                 "--seed", str(config["seed"]), "-f", str(log_folder)]  # fmt: skip
-        if config.get("conf_file"):
-            train += ["--conf-file", str(Path(config["conf_file"]).resolve())]
-        if config.get("env_kwargs"):
-            train += ["--env-kwargs", *_kv(config["env_kwargs"])]
-        if config.get("hyperparams"):
-            train += ["-params", *_kv(config["hyperparams"])]
-        if algo in DECK_ALGOS:
-            train.append("--no-progress")  # the sweep shows progress over cells
-        train += list(config.get("train_args", []))
+        train = {"algo": algo, "env": env, "n_timesteps": int(config["n_timesteps"]),
+                 "seed": int(config["seed"]), "log_folder": str(log_folder),
+                 "conf_file": str(Path(config["conf_file"]).resolve()) if config.get("conf_file") else None,
+                 "env_kwargs": dict(config.get("env_kwargs") or {}),
+                 "hyperparams": dict(config.get("hyperparams") or {}),
+                 "progress": False,  # the sweep shows progress over cells
+                 "zoo_args": [str(a) for a in config.get("train_args", [])]}  # fmt: skip
     seed = ev["seed"]
     if algo == PLANNER:
         seed = seed + 1000 * int(config["seed"])  # the planner is not trained: the seed picks the episodes
-    evaluate = ["eval", "--algo", algo, "--env", env, "--n-episodes", str(ev["n_episodes"]),
-                "--seed", str(seed), "--json", str(eval_json)]  # fmt: skip
-    if run_dir is not None:
-        evaluate += ["--folder", str(run_dir)]
+    evaluate: dict[str, Any] = {"run_dir": None if run_dir is None else str(run_dir), "algo": algo,
+                                "env": env, "n_episodes": int(ev["n_episodes"]), "seed": int(seed),
+                                "stochastic": bool(ev.get("stochastic", False)), "out": str(eval_json),
+                                "progress": False}  # fmt: skip
     if algo not in DECK_ALGOS:
         if algo != PLANNER:
-            evaluate += ["--model", ev.get("model", "best")]
+            evaluate["model"] = ev.get("model", "best")
         env_kwargs = dict(config.get("env_kwargs") or {}) if algo == PLANNER else {}  # a run keeps its own
         env_kwargs.update(ev.get("env_kwargs", {}))
         if env_kwargs:
-            evaluate += ["--env-kwargs", *_kv(env_kwargs)]
-    if ev.get("stochastic"):
-        evaluate.append("--stochastic")
+            evaluate["env_kwargs"] = env_kwargs
     return train, evaluate
 
 
-def find_run_dir(log_folder: str | Path, algo: str, env_id: str | None = None, seed: int | None = None) -> Path:
-    """The run folder ``train`` wrote: ``<log_folder>/<algo>/<EnvName>_<k>`` (the newest k).
+def train_command(call: dict[str, Any]) -> list[str]:
+    """The ``embodied train`` command line that does what ``api.train(**call)`` does."""
+    argv = ["train", "--algo", call["algo"], "--env", call["env"]]
+    if call.get("n_timesteps") is not None:
+        argv += ["-n", str(call["n_timesteps"])]
+    if call.get("resume") is not None:
+        return [*argv, "--resume", str(call["resume"]), "--no-progress"]
+    if call.get("seed") is not None:
+        argv += ["--seed", str(call["seed"])]
+    argv += ["-f", str(call.get("log_folder", "logs"))]
+    if call.get("conf_file"):
+        argv += ["--conf-file", str(call["conf_file"])]
+    if call.get("env_kwargs"):
+        argv += ["--env-kwargs", *_kv(call["env_kwargs"])]
+    if call.get("hyperparams"):
+        argv += ["-params", *_kv(call["hyperparams"])]
+    deck = call["algo"] in DECK_ALGOS
+    if deck and not call.get("progress", True):
+        argv.append("--no-progress")
+    if not deck and call.get("progress"):
+        argv.append("--progress")
+    return argv + [str(a) for a in call.get("zoo_args", [])]
 
-    With ``env_id``, only that env's folders count (rl_zoo3 names them after the id with ``-``
-    for ``/``), so runs of several envs under one log folder do not mix. With ``seed``, only
-    folders trained with that seed count, so runs that share a log folder and end at the same
-    time do not take each other's folder.
-    """
-    base = Path(log_folder) / algo
-    prefix = None if env_id is None else env_id.replace("/", "-")
-    runs = [p for p in base.glob("*_*") if p.is_dir() and p.name.rsplit("_", 1)[-1].isdigit()
-            and (prefix is None or p.name.rsplit("_", 1)[0] == prefix)
-            and (seed is None or run_seed(p) == seed)]
-    if not runs:
-        raise FileNotFoundError(f"train wrote no run folder under {base}" + (f" for {env_id}" if env_id else "")
-                                + (f" with seed {seed}" if seed is not None else ""))
-    return max(runs, key=lambda p: int(p.name.rsplit("_", 1)[-1]))
+
+def eval_command(call: dict[str, Any]) -> list[str]:
+    """The ``embodied eval`` command line that does what ``api.evaluate(**call)`` does."""
+    argv = ["eval", "--algo", call["algo"], "--env", call["env"], "--n-episodes", str(call["n_episodes"]),
+            "--seed", str(call["seed"]), "--json", str(call["out"])]  # fmt: skip
+    if call.get("run_dir") is not None:
+        argv += ["--folder", str(call["run_dir"])]
+    if "model" in call:
+        argv += ["--model", call["model"]]
+    if call.get("env_kwargs"):
+        argv += ["--env-kwargs", *_kv(call["env_kwargs"])]
+    if call.get("stochastic"):
+        argv.append("--stochastic")
+    return argv
+
+
+def cell_argv(config: dict[str, Any], log_folder: str | Path, eval_json: str | Path,
+              run_dir: str | Path | None = None,
+              resume_from: str | Path | None = None) -> tuple[list[str] | None, list[str]]:  # fmt: skip
+    """``(train argv or None for the planner, eval argv)``: the ``embodied`` command lines that
+    do what the cell's :func:`cell_calls` do (recorded in the cell's JSON, to rerun it by hand)."""
+    train, evaluate = cell_calls(config, log_folder, eval_json, run_dir, resume_from)
+    return (None if train is None else train_command(train)), eval_command(evaluate)
 
 
 def resumable_run(cell_folder: str | Path, config: dict[str, Any]) -> tuple[Path, dict[str, Any]] | None:
@@ -252,28 +279,12 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _main(argv: list[str], stderr: _Tee) -> None:
-    from embodied_algos.cli import main
-
-    start = len(stderr.buf.getvalue())
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse errors and SystemExit("message") from the commands
-        rc = exc.code if isinstance(exc.code, int) else 2
-        if not isinstance(exc.code, int) and exc.code is not None:
-            print(exc.code, file=stderr)
-    if rc:
-        err = stderr.buf.getvalue()[start:].strip().splitlines()
-        tail = "\n".join(err[-20:]) if err else "(no message on stderr)"
-        raise RuntimeError(f"embodied {argv[0]} exited with status {rc}: {tail}")
-
-
 def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1,
              resume: bool = False) -> dict[str, Any]:  # fmt: skip
     """Train and evaluate one cell (a :meth:`Cell.to_dict`); the record for ``cells/<id>.json``.
 
     The cell's folder ``<runs_root>/<cell_id>/`` is emptied first and holds the run folder, the
-    eval JSON and ``cell.log`` (everything the two commands printed). With ``resume``, an
+    eval JSON and ``cell.log`` (everything training and evaluation printed). With ``resume``, an
     interrupted EDPF-BDR run there is continued instead (:func:`resumable_run`); the record then
     says so under ``resumed``, and ``timings.train_s`` adds the training seconds before the resume.
     """
@@ -298,27 +309,26 @@ def run_cell(cell: dict[str, Any], runs_root: str | Path, torch_threads: int = 1
         out, err = _Tee(log), _Tee(log)
         try:
             with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-                train, _ = cell_argv(config, folder, eval_json, resume_from=partial[0] if partial else None)
+                train, _ = cell_calls(config, folder, eval_json, resume_from=partial[0] if partial else None)
                 run_dir = None
                 if partial is not None:
                     record["resumed"] = {"run_dir": str(partial[0]), **partial[1]}
                     print(f"resuming the interrupted run at iteration {partial[1]['iteration']} "
                           f"({partial[1]['frames']} frames)", flush=True)  # fmt: skip
                 if train is not None:
-                    record["train_argv"] = train
-                    print("$ embodied " + " ".join(train), flush=True)
+                    record["train_call"], record["train_argv"] = train, train_command(train)
+                    print("$ embodied " + " ".join(record["train_argv"]), flush=True)
                     t = time.time()
-                    _main(train, err)
+                    run_dir = api.train(**train)
                     timings["train_s"] = time.time() - t + (partial[1]["train_s"] if partial else 0.0)
-                    run_dir = find_run_dir(folder, config["algo"])
                     record["run_dir"] = str(run_dir)
-                _, evaluate = cell_argv(config, folder, eval_json, run_dir)
-                record["eval_argv"] = evaluate
-                print("$ embodied " + " ".join(evaluate), flush=True)
+                _, evaluate = cell_calls(config, folder, eval_json, run_dir)
+                record["eval_call"], record["eval_argv"] = evaluate, eval_command(evaluate)
+                print("$ embodied " + " ".join(record["eval_argv"]), flush=True)
                 t = time.time()
-                _main(evaluate, err)
+                api.evaluate(**evaluate)
                 timings["eval_s"] = time.time() - t
-            result = json.loads(eval_json.read_text())
+            result = json.loads(eval_json.read_text())  # as written (tuples become lists)
             if len(result.get("episodes", [])) > 200:
                 result.pop("episodes")  # keep cell JSONs small; eval.json in the run folder has them
             record["eval"] = result

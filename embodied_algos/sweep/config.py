@@ -242,6 +242,9 @@ def _check_cell(cell: dict[str, Any], where: str) -> None:
     if not isinstance(args, list) or not all(isinstance(a, str | int | float) for a in args):
         raise SweepConfigError(f"{where}: train_args must be a list of command-line tokens, got {args!r}")
     cell["train_args"] = [str(a) for a in args]
+    if cell["train_args"] and algo in DECK_ALGOS:
+        raise SweepConfigError(f"{where}: train_args are rl_zoo3 train flags; {algo!r} is trained here "
+                               f"(set its settings with hyperparams and env_kwargs)")  # fmt: skip
     if cell.get("conf_file") is not None and not isinstance(cell["conf_file"], str):
         raise SweepConfigError(f"{where}: conf_file must be a path string, got {cell['conf_file']!r}")
     cell.setdefault("conf_file", None)

@@ -72,7 +72,7 @@ def test_target_mode_tracks_diversity_and_kl_stays_bounded(tmp_path):
     assert d[-1] > d[0]  # the diversity loss pushes the individual policies apart
 
 
-def test_cli_train_eval_export(tmp_path):
+def test_cli_train_eval_export(tmp_path, capsys):
     params = [f"{k}:{v}" for k, v in TINY.items() if k != "env_kwargs"]
     rc = main(["train", "--algo", "edpf_bdr", "-n", "64", "--seed", "1", "--log-folder", str(tmp_path),
                "--env-kwargs", "num_agents:2", "max_cycles:12", "request_window:(4,8)", "request_lead:(0,2)", "-params", *params, "--no-progress"])  # fmt: skip
@@ -80,8 +80,11 @@ def test_cli_train_eval_export(tmp_path):
     run = tmp_path / "edpf_bdr" / "DeckSwarm-v0_1"
     assert (run / "checkpoint.pt").is_file() and (run / "progress.csv").is_file()
     assert any((run / "tb").iterdir())
-    with pytest.raises(SystemExit, match=r"own config.json; -params would be ignored"):  # not silently
-        main(["train", "--algo", "edpf_bdr", "--resume", str(run), "-params", "D_target:3.0"])
+    capsys.readouterr()
+    assert main(["train", "--algo", "edpf_bdr", "--resume", str(run), "-params", "D_target:3.0"]) == 2
+    err = capsys.readouterr().err  # not silently ignored: one line naming the flag
+    assert err.startswith("embodied train: error: --resume continues") and err.count("\n") == 1
+    assert "own config.json; -params would be ignored" in err
     assert main(["eval", "--algo", "edpf_bdr", "--folder", str(run), "--n-episodes", "3"]) == 0
     result = json.loads((run / "eval.json").read_text())
     assert result["metrics"]["success_rate"]["n"] <= 3 and result["n_episodes"] == 3

@@ -106,3 +106,24 @@ def test_shipped_zoo_configs_are_valid(algo):
         check_zoo_config(conf, algo, env_id)
     paper = sections["embodied_envs/RJ45Insertion-v0"]
     assert paper["batch_size"] == 128 and paper["n_timesteps"] == 500 * 2500
+
+
+def test_api_train_returns_the_folder_rl_zoo_wrote_and_evaluate_reads_it_back(tmp_path):
+    from embodied_algos import api
+
+    conf = _conf(tmp_path, {**SMOKE, "n_timesteps": 60})
+    taken = tmp_path / "logs" / "residual_sac" / "embodied_envs-RJ45InsertionState-v0_1"
+    taken.mkdir(parents=True)  # rl_zoo3 numbers the next run _2: the folder is its, not a guess
+    run = api.train("residual_sac", STATE_ID, conf_file=conf, log_folder=tmp_path / "logs", seed=4,
+                    hyperparams={"beta_contact": 0.5}, progress=False)  # fmt: skip
+    assert run == taken.with_name("embodied_envs-RJ45InsertionState-v0_2") and run.is_dir()
+    info = api.run_info(run)
+    assert (info.algo, info.env_id, info.seed, info.env_kwargs) == ("residual_sac", STATE_ID, 4, {"horizon": 30})
+    model = api.load_policy(run, model="last")
+    assert model.beta_schedule.contact == 0.5
+    result = api.evaluate(run, n_episodes=1, model="last", out=False, progress=False)
+    assert result["algo"] == "residual_sac" and result["n_episodes"] == 1
+    from embodied_algos.errors import UsageError
+
+    with pytest.raises(UsageError, match="env_kwargs .*unknown keyword argument.*horizn"):
+        api.evaluate(run, n_episodes=1, env_kwargs={"horizn": 3})
