@@ -57,6 +57,15 @@ PARK, FETCH, DELIVER, PRELOAD = 0, 1, 2, 3
 HYSTERESIS = 2
 #: Extra steps counted per robot already heading to a supply point (spreads the queue).
 QUEUE_PENALTY = 2
+#: A robot that covers only part of a request counts as this many steps later: a partial delivery
+#: is worth nothing unless someone else brings the rest in time, so one robot carrying it all wins.
+PARTIAL = 10
+#: Steps to spare on the later request when a robot serves another one on its way first.
+INSERT_MARGIN = 2
+#: Priority of a robot with a request over one topping up over an idle one (classes 2, 1, 0): so
+#: large that the class decides; inside a class, time away from the goal (capped at ``horizon``).
+#: An age-first order (class as a tie-break) did worse in one-lane corridors on our test maps.
+CLASS_WEIGHT = 1e6
 #: Below this slip probability the sway precautions are off.
 SLIP_THRESHOLD = 0.02
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -152,11 +161,152 @@ def safety_filter(cell, tgt, occ, nb, dyn):
 
 
 @njit(cache=True)
+def _option(
+    fields_b, goal_cells, n_supply, src, li, t0, need_k, k, t_open, t_due, capacity, quantum,
+    heading, bonus, opt,
+):  # fmt: skip
+    """The best way for a robot on cell ``src`` with load ``li``, free from step ``t0``, to bring
+    its share of request ``k``: drive there, or fetch at a supply point first.
+
+    Returns the score (lower is better; ``inf`` if it cannot unload by ``t_due``) and writes
+    ``(ready, amount, supply, load left)`` to ``opt``: the step of the unload, the amount it
+    brings, the supply point (-1 to drive there directly) and the load it keeps afterwards.
+    """
+    f_t = n_supply + k
+    best = np.inf
+    if li > 0:  # drive there now
+        d = fields_b[f_t, src]
+        if d < UNREACH:
+            ready = max(t0 + d, t_open)
+            if ready <= t_due:
+                amt = min(li, need_k)
+                best = (ready - bonus + (PARTIAL if amt < need_k else 0)) * 64.0 - amt
+                opt[0], opt[1], opt[2], opt[3] = ready, amt, -1, li - amt
+    if li + quantum <= capacity or li == 0:  # via a supply point
+        # the most it can carry without an overload (one overloading load if q > C)
+        fill = capacity
+        if li + quantum <= capacity:
+            fill = li + quantum * ((capacity - li) // quantum)
+        want = min(need_k, fill)
+        if want > li:
+            n_loads = (want - li + quantum - 1) // quantum
+            left = min(capacity, li + n_loads * quantum) - want
+            for s in range(n_supply):
+                d1 = fields_b[s, src]
+                d2 = fields_b[f_t, goal_cells[s]]
+                if d1 >= UNREACH or d2 >= UNREACH:
+                    continue
+                ready = max(t0 + d1 + n_loads + d2, t_open)
+                if ready > t_due:
+                    continue
+                score = ready + QUEUE_PENALTY * heading[s] - bonus
+                score = (score + (PARTIAL if want < need_k else 0)) * 64.0 - want
+                if score < best:
+                    best = score
+                    opt[0], opt[1], opt[2], opt[3] = ready, want, s, left
+    return best
+
+
+@njit(cache=True, inline="always")
+def _dist(a, v, mode, gsel, fields_b, park_b):
+    """Agent ``a``'s distance from cell ``v`` to its goal."""
+    if mode[a] == PARK:
+        return park_b[a, v]
+    return fields_b[gsel[a], v]
+
+
+@njit(cache=True)
+def _degree(u, nb, dyn):
+    """Free neighbours of cell ``u``."""
+    d = 0
+    for a in range(4):
+        x = nb[u, a]
+        if x >= 0 and dyn[x] == 0:
+            d += 1
+    return d
+
+
+@njit(cache=True)
+def _swap_required(pusher, puller, vp0, vl0, nb, dyn, occ, goal, mode, gsel, fields_b, park_b):
+    """Would ``pusher`` (on ``vp0``) and ``puller`` (on ``vl0``) have to trade places through a
+    passage with no room to pass (LaCAM*'s swap test, Okumura 2023)?
+
+    Unlike the original, a cell held by any other robot counts as no room (the original only
+    discounts dead ends held by robots at their goal): in a jammed dead end the robots behind
+    cannot make room either, and counting their cells made the pair oscillate.
+    """
+    vp = vp0
+    vl = vl0
+    for _ in range(nb.shape[0]):
+        if _dist(pusher, vl, mode, gsel, fields_b, park_b) >= _dist(
+            pusher, vp, mode, gsel, fields_b, park_b
+        ):
+            break
+        n_free = 0
+        nxt = -1
+        for a in range(4):
+            u = nb[vl, a]
+            if u < 0 or dyn[u]:
+                continue
+            if u == vp or occ[u] >= 0:
+                continue  # where it came from, or held by another robot
+            n_free += 1
+            nxt = u
+        if n_free >= 2:
+            return False  # room to pass here
+        if n_free == 0:
+            break
+        vp = vl
+        vl = nxt
+    d_l = _dist(puller, vp, mode, gsel, fields_b, park_b) < _dist(
+        puller, vl, mode, gsel, fields_b, park_b
+    )
+    dp_vp = _dist(pusher, vp, mode, gsel, fields_b, park_b)
+    return d_l and (dp_vp == 0 or _dist(pusher, vl, mode, gsel, fields_b, park_b) < dp_vp)
+
+
+@njit(cache=True)
+def _swap_possible(vp0, vl0, nb, dyn, occ, goal):
+    """Is there room to pass within reach, pulling back from ``vl0`` away from ``vp0``?"""
+    vp = vp0
+    vl = vl0
+    for _ in range(nb.shape[0]):
+        if vl == vp0:
+            return False
+        n_free = 0
+        nxt = -1
+        for a in range(4):
+            u = nb[vl, a]
+            if u < 0 or dyn[u]:
+                continue
+            if u == vp or occ[u] >= 0:
+                continue
+            n_free += 1
+            nxt = u
+        if n_free >= 2:
+            return True
+        if n_free == 0:
+            return False
+        vp = vl
+        vl = nxt
+    return False
+
+
+@njit(cache=True, inline="always")
+def _swap_pull(i, swap_ag, cidx, q_to, occ_to, cell):
+    """After i took its first (reversed) cell, pull its swap partner into i's old cell."""
+    s = swap_ag[i]
+    if s >= 0 and cidx[i] == 0 and q_to[s] < 0 and occ_to[cell[i]] < 0 and q_to[i] != cell[s]:
+        q_to[s] = cell[i]
+        occ_to[cell[i]] = s
+
+
+@njit(cache=True)
 def _plan_deck(
     b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
-    park_ok, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
+    park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w,
 ):  # fmt: skip
     """Actions of deck ``b`` (the module docstring describes the four stages)."""
     n = pos.shape[1]
@@ -207,69 +357,108 @@ def _plan_deck(
             keys[k] = req_due[b, k] + 1e-3 * req_open[b, k]
     order_k = np.argsort(keys)
     heading = np.zeros(n_supply, np.int64)  # robots sent to each supply point
+    fields_b = fields[b]
+    opt = np.zeros(4, np.int64)  # ready, amount, supply (-1: direct), load left
+    opt1 = np.zeros(4, np.int64)
+    opt2 = np.zeros(4, np.int64)
+    best_opt = np.zeros(4, np.int64)
+    helpers = np.empty(n, np.int64)
+    ready_of = np.zeros(n, np.int64)
+    left_of = np.zeros(n, np.int64)
+    ins_opt = np.zeros(4, np.int64)
     for kk in range(n_air):
         k = order_k[kk]
         if need[k] <= 0:
             break  # the rest have keys = inf
-        f_t = n_supply + k
-        t_open = req_open[b, k]
         t_due = req_due[b, k]
+        need0 = need[k]
+        n_here = 0  # robots given k itself in this loop (in helpers[:n_here])
         while need[k] > 0:
             best_i = -1
             best_score = np.inf
-            best_amt = 0
-            best_s = -1
-            best_ready = 0
             for i in range(n):
                 if task[i] >= 0:
                     continue
-                li = load[b, i]
-                ci = cell[i]
                 bonus = HYSTERESIS if prev_task[b, i] == k else 0
-                if li > 0:  # drive there now
-                    d = fields[b, f_t, ci]
-                    if d < UNREACH:
-                        ready = max(now + d, t_open)
-                        if ready <= t_due:
-                            amt = min(li, need[k])
-                            score = (ready - bonus) * 64.0 - amt  # ties: the bigger share
-                            if score < best_score:
-                                best_score, best_i, best_amt, best_s, best_ready = (
-                                    score, i, amt, -1, ready
-                                )
-                if li + quantum <= capacity or li == 0:  # via a supply point
-                    # the most it can carry without an overload (one overloading load if q > C)
-                    fill = capacity
-                    if li + quantum <= capacity:
-                        fill = li + quantum * ((capacity - li) // quantum)
-                    want = min(need[k], fill)
-                    if want > li:
-                        n_loads = (want - li + quantum - 1) // quantum
-                        for s in range(n_supply):
-                            d1 = fields[b, s, ci]
-                            d2 = fields[b, f_t, goal_cells[s]]
-                            if d1 >= UNREACH or d2 >= UNREACH:
-                                continue
-                            ready = max(now + d1 + n_loads + d2, t_open)
-                            if ready > t_due:
-                                continue
-                            score = (ready + QUEUE_PENALTY * heading[s] - bonus) * 64.0 - want
-                            if score < best_score:
-                                best_score, best_i, best_amt, best_s, best_ready = (
-                                    score, i, want, s, ready
-                                )
+                score = _option(
+                    fields_b, goal_cells, n_supply, cell[i], load[b, i], now, need[k], k,
+                    req_open[b, k], t_due, capacity, quantum, heading, bonus, opt,
+                )  # fmt: skip
+                if score < best_score:
+                    best_score = score
+                    best_i = i
+                    best_opt[:] = opt
             if best_i < 0:
                 break  # nobody can make it in time: leave it rather than waste a robot
-            task[best_i] = k
-            slack[best_i] = t_due - best_ready
-            need[k] -= best_amt
-            if best_s >= 0:
-                mode[best_i] = FETCH
-                gsel[best_i] = best_s
-                heading[best_s] += 1
+            i = best_i
+            # insertion: serve another request first if it is on the way and k still makes it
+            ins_k = -1
+            ins_ready = 1 << 40
+            for k2 in range(n_air):
+                if k2 == k or need[k2] <= 0:
+                    continue
+                s1 = _option(
+                    fields_b, goal_cells, n_supply, cell[i], load[b, i], now, need[k2], k2,
+                    req_open[b, k2], req_due[b, k2], capacity, quantum, heading, 0, opt1,
+                )  # fmt: skip
+                if s1 == np.inf or opt1[0] >= best_opt[0] or opt1[1] < need[k2]:
+                    continue
+                s2 = _option(
+                    fields_b, goal_cells, n_supply, goal_cells[n_supply + k2], opt1[3],
+                    opt1[0] + 1, need[k], k, req_open[b, k], t_due - INSERT_MARGIN, capacity,
+                    quantum, heading, 0, opt2,
+                )  # fmt: skip
+                if s2 == np.inf or opt2[1] < best_opt[1]:
+                    continue
+                if opt2[0] < ins_ready:
+                    ins_ready = opt2[0]
+                    ins_k = k2
+                    ins_opt[:] = opt1
+            if ins_k >= 0:
+                need[k] -= best_opt[1]  # this robot brings it after ins_k
+                slack[i] = t_due - ins_ready
+                best_opt[:] = ins_opt
+                k_go = ins_k
             else:
-                mode[best_i] = DELIVER
-                gsel[best_i] = f_t
+                k_go = k
+            task[i] = k_go
+            slack[i] = min(slack[i], req_due[b, k_go] - best_opt[0])
+            need[k_go] -= best_opt[1]
+            if best_opt[2] >= 0:
+                mode[i] = FETCH
+                gsel[i] = best_opt[2]
+                heading[best_opt[2]] += 1
+            else:
+                mode[i] = DELIVER
+                gsel[i] = n_supply + k_go
+            if k_go == k:
+                helpers[n_here] = i
+                ready_of[i] = best_opt[0]
+                left_of[i] = best_opt[3]
+                n_here += 1
+        if need[k] > 0 and n_here > 0:
+            # only part of k is covered: worth it only if one of its robots can fetch the rest on a
+            # second trip in time, otherwise those robots are better used elsewhere
+            second = False
+            for h in range(n_here):
+                i = helpers[h]
+                if _option(
+                    fields_b, goal_cells, n_supply, goal_cells[n_supply + k], left_of[i],
+                    ready_of[i] + 1, need[k], k, req_open[b, k], t_due, capacity, quantum,
+                    heading, 0, opt,
+                ) < np.inf and opt[1] >= need[k]:  # fmt: skip
+                    second = True
+                    break
+            if not second:
+                for h in range(n_here):
+                    i = helpers[h]
+                    if mode[i] == FETCH:
+                        heading[gsel[i]] -= 1
+                    task[i] = -1
+                    mode[i] = PARK
+                    gsel[i] = -1
+                    slack[i] = 1 << 20
+                need[k] = need0
 
     # ---- 3. idle robots: top up, or park out of the way
     for i in range(n):
@@ -290,41 +479,47 @@ def _plan_deck(
                 heading[best_s] += 1
                 continue
         mode[i] = PARK
-    # parking cells: keep the previous one while still good, else the best free one
+    # parking cells: keep the previous one while still good, else the best free one. Tiers: a
+    # parking cell clear of the other parked robots; a parking cell next to one; any other cell
+    # but a supply or service point (a crowded deck); never a cell another robot parks on.
     h_cells = hw // w
-    taken = np.zeros(hw, np.uint8)  # cells no new parking goal may use (spacing)
+    taken = np.zeros(hw, np.uint8)  # 1: next to a parking goal, 2: a parking goal
     goal = np.empty(n, np.int64)
+    kept = np.zeros(n, np.uint8)
     for rep in range(2):
         for i in range(n):
             if mode[i] != PARK:
                 continue
             g = park_goal[b, i]
             if rep == 0:
-                if g < 0 or not park_ok[g] or dynb[g] or taken[g]:
-                    park_goal[b, i] = -1
-                    continue
+                if g < 0 or park_rank[g] != 0 or dynb[g] or taken[g]:
+                    continue  # choose again in rep 1 (the old goal gets a bonus there)
+                kept[i] = 1
             else:
-                if g >= 0:
+                if kept[i]:
                     continue
                 best_c = -1
                 best_v = np.inf
                 ri, ci_ = pos[b, i, 0], pos[b, i, 1]
                 loaded = load[b, i] > 0
                 for c in range(hw):
-                    if not park_ok[c] or dynb[c] or taken[c] or comp[c] != comp[cell[i]]:
+                    if park_rank[c] == 3 or dynb[c] or taken[c] == 2 or comp[c] != comp[cell[i]]:
                         continue
                     rr = c // w
                     cc = c - rr * w
-                    v = abs(rr - ri) + abs(cc - ci_)
+                    v = abs(rr - ri) + abs(cc - ci_) + 0.0
                     if loaded:
                         v += near_target[c]
                     if occ[c] >= 0 and occ[c] != i:
                         v += 3
+                    if c == g:
+                        v -= 2  # keep a fallback goal unless another is clearly better
+                    v += 1000.0 * park_rank[c] + (500.0 if taken[c] else 0.0)
                     if v < best_v:
                         best_v = v
                         best_c = c
                 if best_c < 0:
-                    best_c = cell[i]  # nowhere to go: stay
+                    best_c = cell[i]  # every cell is someone's goal: stay
                 g = best_c
                 park_goal[b, i] = g
             rr = g // w
@@ -333,8 +528,9 @@ def _plan_deck(
                 for dc in range(-1, 2):
                     r2 = rr + dr
                     c2 = cc + dc
-                    if 0 <= r2 < h_cells and 0 <= c2 < w:
+                    if 0 <= r2 < h_cells and 0 <= c2 < w and taken[r2 * w + c2] == 0:
                         taken[r2 * w + c2] = 1
+            taken[g] = 2
     for i in range(n):
         if mode[i] == PARK:
             goal[i] = park_goal[b, i]
@@ -357,13 +553,16 @@ def _plan_deck(
         elif mode[i] == FETCH or mode[i] == PRELOAD:
             if li + quantum <= capacity or li == 0:
                 act[i] = 5
-    # a robot with a delivery that happens to stand on a supply point tops up if it can afford it
+    # a robot with a delivery that stands on a supply point tops up if it still makes it in time
+    # (with 2 steps to spare when the extra is only for later requests)
     for i in range(n):
         if act[i] < 0 and mode[i] == DELIVER and load[b, i] + quantum <= capacity:
+            k = task[i]
+            spare = 0 if load[b, i] < req_rem[b, k] else 2
             for s in range(n_supply):
                 if goal_cells[s] == cell[i]:
                     d2 = fields[b, gsel[i], cell[i]]
-                    if max(now + 1 + d2, req_open[b, task[i]]) <= req_due[b, task[i]] - 2:
+                    if max(now + 1 + d2, req_open[b, k]) <= req_due[b, k] - spare:
                         act[i] = 5
     # ---- 5. priorities
     prio = np.empty(n)
@@ -375,7 +574,8 @@ def _plan_deck(
         elif mode[i] == PRELOAD:
             cls = 1.0
         urg = max(0.0, 60.0 - slack[i]) / 60.0 if task[i] >= 0 else 0.0
-        prio[i] = cls * 1e6 + min(age[b, i], horizon) * 4.0 + urg * 2.0 + _tie(seed_u, now, i, 7)
+        prio[i] = cls * class_w + min(age[b, i], horizon) * 10.0 + urg * 2.0
+        prio[i] += _tie(seed_u, now, i, 7)
     order = np.argsort(-prio)
 
     # ---- 6. PIBT
@@ -392,6 +592,8 @@ def _plan_deck(
     stack = np.empty(n, np.int64)
     inh = np.empty(n, np.int64)  # slack inherited along a push chain
     ckey = np.empty(5)
+    swap_ag = np.full(n, -1, np.int64)
+    park_b = park_field[b]
     sway = caution > 0 and p_slip > SLIP_THRESHOLD
     down_a = 1 if downhill > 0 else 0  # nb slot of the downhill cell (1 = down, 0 = up)
     for oi in range(n):
@@ -436,7 +638,39 @@ def _plan_deck(
                     m += 1
                 ncand[i] = m
                 cidx[i] = 0
+                # swap (Okumura 2023): when i's best cell holds a robot that can only get out
+                # through i's cell (a dead end, a corridor), i backs off and pulls it out instead
+                swap_ag[i] = -1
+                if m > 1:
+                    best = cand[i, 0]
+                    j = occ[best]
+                    if (
+                        j >= 0 and j != i and q_to[j] < 0
+                        and _swap_required(i, j, ci, cell[j], nb, dynb, occ, goal, mode, gsel,
+                                           fields_b, park_b)
+                        and _swap_possible(cell[j], ci, nb, dynb, occ, goal)
+                    ):  # fmt: skip
+                        swap_ag[i] = j
+                    elif best != ci:  # clearing: a neighbour needs i's best cell to pass
+                        for a in range(4):
+                            u = nb[ci, a]
+                            if u < 0 or dynb[u] or occ[u] < 0 or occ[u] == i:
+                                continue
+                            k = occ[u]
+                            if (
+                                _swap_required(k, i, ci, best, nb, dynb, occ, goal, mode, gsel,
+                                               fields_b, park_b)
+                                and _swap_possible(best, ci, nb, dynb, occ, goal)
+                            ):  # fmt: skip
+                                swap_ag[i] = k
+                                break
+                    if swap_ag[i] >= 0:  # worst cell first
+                        for a in range(m // 2):
+                            tmp = cand[i, a]
+                            cand[i, a] = cand[i, m - 1 - a]
+                            cand[i, m - 1 - a] = tmp
             if ret == 1:  # a child made room: i's claim stands
+                _swap_pull(i, swap_ag, cidx, q_to, occ_to, cell)
                 sp -= 1
                 continue
             if ret == 0:  # a child could not make room: try i's next cell
@@ -445,8 +679,8 @@ def _plan_deck(
             done = False
             while cidx[i] < ncand[i]:
                 v = cand[i, cidx[i]]
-                p = parent[i]
-                if occ_to[v] >= 0 or (p >= 0 and v == cell[p]):
+                j = occ[v]
+                if occ_to[v] >= 0 or (j >= 0 and j != i and q_to[j] == cell[i]):  # no swaps
                     cidx[i] += 1
                     continue
                 q_to[i] = v
@@ -459,6 +693,7 @@ def _plan_deck(
                     stack[sp] = k
                     new_frame = True
                 else:
+                    _swap_pull(i, swap_ag, cidx, q_to, occ_to, cell)
                     ret = 1
                     sp -= 1
                 done = True
@@ -493,7 +728,10 @@ def _plan_deck(
                 if nb[cell[i], a] == v:
                     out[b, i] = a + 1
 
-    # ---- 8. counters for the next step
+    # ---- 8. counters for the next step, and what each robot is doing (for inspection)
+    for i in range(n):
+        out_mode[b, i] = mode[i]
+        out_task[b, i] = task[i]
     if fresh:
         for i in range(n):
             if cell[i] == goal[i]:
@@ -506,32 +744,34 @@ def _plan_deck(
 @njit(cache=True, parallel=True)
 def _plan_batch_parallel(
     pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
-    park_ok, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
+    park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w,
 ):  # fmt: skip
     for b in prange(pos.shape[0]):
         _plan_deck(
             b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells,
-            n_supply, park_ok, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
+            n_supply, park_rank, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
             caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
             park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
+            out_mode, out_task, class_w,
         )  # fmt: skip
 
 
 @njit(cache=True)
 def _plan_batch_serial(
     pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
-    park_ok, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
+    park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w,
 ):  # fmt: skip
     for b in range(pos.shape[0]):
         _plan_deck(
             b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells,
-            n_supply, park_ok, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
+            n_supply, park_rank, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
             caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
             park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
+            out_mode, out_task, class_w,
         )  # fmt: skip
 
 
@@ -602,8 +842,13 @@ def _passage(free: np.ndarray, r: int, c: int) -> bool:
     return runs > 1
 
 
-def parking_cells(core: DeckCore) -> np.ndarray:
-    """``(H, W)`` bool: cells where an idle robot may park (see the module docstring)."""
+def parking_rank(core: DeckCore) -> np.ndarray:
+    """``(H, W)`` uint8: how well a cell suits an idle robot, lower is better.
+
+    0: a parking cell (not a supply or service point nor next to one, not a one-lane cell);
+    1: next to a supply or service point; 2: a one-lane cell (a crowded deck may need those);
+    3: never (a supply or service point, an obstacle).
+    """
     lay = core.layout
     free = ~lay.static_obstacle
     h, w = free.shape
@@ -615,12 +860,18 @@ def parking_cells(core: DeckCore) -> np.ndarray:
     near[:-1] |= special[1:]
     near[:, 1:] |= special[:, :-1]
     near[:, :-1] |= special[:, 1:]
-    ok = free & ~near
+    rank = np.where(near, 1, 0).astype(np.uint8)
     for r in range(h):
         for c in range(w):
-            if ok[r, c] and _passage(free, r, c):
-                ok[r, c] = False
-    return ok
+            if free[r, c] and _passage(free, r, c):
+                rank[r, c] = 2
+    rank[special | ~free] = 3
+    return rank
+
+
+def parking_cells(core: DeckCore) -> np.ndarray:
+    """``(H, W)`` bool: the cells where an idle robot parks when there is room (rank 0)."""
+    return parking_rank(core) == 0
 
 
 # ============================================================================ policy
@@ -641,7 +892,9 @@ class PlannerPolicy:
 
     Call it for the ``(B, N)`` int64 actions of the current state. :attr:`filtered` counts, per
     deck, the moves the safety filter turned into waits (zero without sway, where only the robots
-    behind a move held for sway are filtered), :attr:`sway_held` the moves held for sway.
+    behind a move held for sway are filtered), :attr:`sway_held` the moves held for sway;
+    :attr:`modes` and :attr:`tasks` ``(B, N)`` say what each robot was given at the last call
+    (``PARK``, ``FETCH``, ``DELIVER``, ``PRELOAD``; the aircraft index or -1).
     """
 
     def __init__(
@@ -668,7 +921,7 @@ class PlannerPolicy:
         cells = np.concatenate([lay.supply_cells, lay.target_cells])
         self._goal_cells = (cells[:, 0] * w + cells[:, 1]).astype(np.int64)
         self._n_supply = len(lay.supply_cells)
-        self._park_ok = parking_cells(core).reshape(-1).astype(np.uint8)
+        self._park_rank = parking_rank(core).reshape(-1)
         near_t = np.full(h * w, UNREACH, np.int64)
         for r, c in lay.target_cells:  # Manhattan is enough for a parking preference
             rr, cc = np.divmod(np.arange(h * w), w)
@@ -687,6 +940,8 @@ class PlannerPolicy:
         self._out = np.zeros((b, n), np.int64)
         self.filtered = np.zeros(b, np.int64)
         self.sway_held = np.zeros(b, np.int64)
+        self.modes = np.zeros((b, n), np.int64)
+        self.tasks = np.full((b, n), -1, np.int64)
         self.sway_slack = int(sway_slack)
         cfg = core.cfg
         self._amp = float(np.radians(cfg.sway_amplitude_deg)) if cfg.disturbance == "sway" else 0.0
@@ -703,11 +958,11 @@ class PlannerPolicy:
         kernel = _plan_batch_parallel if c.num_envs >= 16 else _plan_batch_serial
         kernel(
             c.pos, c.load, c.dyn.reshape(c.num_envs, -1), c.req_active, c.req_rem, c.req_open,
-            c.req_due, c.t, self._w, self._nb, self._goal_cells, self._n_supply, self._park_ok,
+            c.req_due, c.t, self._w, self._nb, self._goal_cells, self._n_supply, self._park_rank,
             self._near_t, self._comp, c.cfg.capacity, c.cfg.load_quantum, p_slip, downhill,
             self.sway_caution, self.preload, self.horizon, self.seed, self._fields,
             self._fields_valid, self._dyn_prev, self._park_field, self._park_field_goal,
             self._park_goal, self._age, self._prev_task, self._last_t, self._out, self.filtered,
-            self.sway_held, self.sway_slack,
+            self.sway_held, self.sway_slack, self.modes, self.tasks, CLASS_WEIGHT,
         )  # fmt: skip
         return self._out.copy()
