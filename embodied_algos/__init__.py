@@ -17,6 +17,8 @@ neither torch nor any trainer.
 
 import importlib
 import os
+from importlib import resources
+from pathlib import Path
 from typing import Any
 
 # see embodied_envs/__init__.py: passive OpenMP waiting, set before torch is imported
@@ -26,6 +28,12 @@ __version__ = "0.1.0"
 
 #: the deck algorithms ``embodied train`` runs itself (ours and BenchMARL's); any other --algo goes to rl_zoo3
 DECK_ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
+
+#: the zoo-style YAML files (``embodied train``'s default ``--conf-file``): package data in
+#: ``embodied_algos/zoo_configs/``, so a wheel has them too; ``zoo_configs/`` at the top of a checkout
+#: is a symbolic link to this folder. Found through :mod:`importlib.resources`, which gives a plain
+#: directory for every install pip makes (wheels are unpacked; rl_zoo3 needs a real file path).
+ZOO_CONFIGS = Path(str(resources.files(__name__).joinpath("zoo_configs")))
 
 #: public name -> the module that defines it (loaded on first use)
 _EXPORTS = {
@@ -43,7 +51,7 @@ _EXPORTS = {
     "ResidualSAC": "embodied_algos.residual_sac.residual_sac",
 }
 
-__all__ = ["DECK_ALGOS", "__version__", *sorted(_EXPORTS)]
+__all__ = ["DECK_ALGOS", "ZOO_CONFIGS", "__version__", *sorted(_EXPORTS)]
 
 
 def __getattr__(name: str) -> Any:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from embodied_algos import DECK_ALGOS
+from embodied_algos import DECK_ALGOS, ZOO_CONFIGS
 from embodied_algos.errors import UsageError
 from embodied_envs.registration import DECK_ENV_ID
 
@@ -38,8 +38,6 @@ from embodied_envs.registration import DECK_ENV_ID
 BASELINES = ("mappo", "qmix", "ippo")
 #: ``evaluate(algo="planner", env=...)`` runs the insertion planner alone (nothing is trained)
 PLANNER = "planner"
-#: the zoo-style YAML files next to the package (an editable install or a source checkout)
-ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
 #: episodes :func:`evaluate` runs by default
 DEFAULT_EPISODES = {"deck": 20, "insertion": 100}
 #: the evaluation seed by default (apart from every training seed)

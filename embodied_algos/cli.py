@@ -52,7 +52,7 @@ POLICIES = ("random", "heuristic", "planner")
 INSERTION_EVAL_ALGOS = ("residual_sac", "sac", "planner")
 #: subcommands handed over to rl_zoo3 with their flags untouched
 ZOO_SCRIPTS = {"enjoy": "enjoy", "record-video": "record_video"}
-#: the zoo configs next to the package (an editable install or a source checkout)
+#: the zoo configs shipped as package data (see :data:`embodied_algos.ZOO_CONFIGS`)
 ZOO_CONFIGS = api.ZOO_CONFIGS
 
 

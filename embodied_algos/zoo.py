@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 import embodied_envs  # noqa: F401  (registers the env ids with gymnasium)
-from embodied_algos import DECK_ALGOS
+from embodied_algos import DECK_ALGOS, ZOO_CONFIGS
 from embodied_algos.errors import UsageError
 from embodied_envs.typechecks import is_int
 
@@ -32,7 +32,6 @@ ZOO_KEYS = frozenset({
     "n_timesteps", "policy", "n_envs", "normalize", "frame_stack", "env_wrapper", "vec_env_wrapper",
     "callback", "monitor_kwargs", "env_kwargs", "normalize_kwargs",
 })  # fmt: skip
-ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
 
 
 class ZooConfigError(UsageError):

@@ -1,4 +1,4 @@
-"""One owner per setting: the YAML files in zoo_configs/ set only what differs from the defaults.
+"""One owner per setting: the YAML files in zoo_configs/ (embodied_algos/zoo_configs/) set only what differs from the defaults.
 
 Each default lives in one place (EDPFConfig, BetaSchedule, Stable-Baselines3's SAC, the BenchMARL
 baselines' tables); a YAML key that repeats its default is a second home for it, and the two
@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
-ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
+from embodied_algos import ZOO_CONFIGS  # package data; zoo_configs/ at the top links to it
 
 
 def _sections(name: str) -> dict[str, dict[str, Any]]:
