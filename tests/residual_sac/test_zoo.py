@@ -127,3 +127,22 @@ def test_api_train_returns_the_folder_rl_zoo_wrote_and_evaluate_reads_it_back(tm
 
     with pytest.raises(UsageError, match="env_kwargs .*unknown keyword argument.*horizn"):
         api.evaluate(run, n_episodes=1, env_kwargs={"horizn": 3})
+
+
+@pytest.mark.slow
+def test_hyperparameter_search_runs_to_its_report(tmp_path, monkeypatch):
+    """``-optimize`` (a README-promised rl_zoo3 flag) runs its trials *and* writes its report:
+    optuna's ``trials_dataframe()`` needs pandas, a declared dependency."""
+    monkeypatch.chdir(tmp_path)  # rl_zoo3 may write beside the log folder
+    rc = main(["train", "--algo", "residual_sac", "--env", STATE_ID, "-optimize", "--n-trials", "2",
+               "--n-timesteps", "100", "--n-jobs", "1", "--sampler", "random", "--pruner", "none",
+               "--eval-episodes", "1", "-f", str(tmp_path / "logs"), "--seed", "0", "--env-kwargs", "horizon:20",
+               "-params", "learning_starts:40", "batch_size:16", "buffer_size:500"])  # fmt: skip
+    assert rc == 0
+    reports = list((tmp_path / "logs" / "residual_sac").glob("report_*2-trials-100-random-none_*.csv"))
+    assert len(reports) == 1
+    import pandas as pd
+
+    table = pd.read_csv(reports[0])
+    assert len(table) == 2 and set(table["state"]) == {"COMPLETE"}
+    assert {"params_learning_rate", "params_beta_contact"} <= set(table.columns)  # our sampler's knobs
