@@ -14,7 +14,9 @@ from PIL import Image
 from embodied_envs.deck import BUILTIN_LAYOUTS, DeckCore, HeuristicPolicy
 from embodied_envs.deck.render import render_deck
 
-AGENTS = {"small": 8, "large": 64}
+AGENTS = {"small": 8, "large": 64, "carrier": 8, "carrier_large": 64}
+#: pixels per cell
+CELL = {"small": 24, "large": 16, "carrier": 24, "carrier_large": 16}
 
 
 def main(out_dir: str = "docs/figures") -> None:
@@ -28,7 +30,7 @@ def main(out_dir: str = "docs/figures") -> None:
         for _ in range(20):
             core.step(policy())
         path = out / f"deck_{name}.png"
-        Image.fromarray(render_deck(core, cell=24 if name == "small" else 16)).save(path)
+        Image.fromarray(render_deck(core, cell=CELL[name])).save(path)
         print(f"wrote {path}")
 
 

@@ -41,7 +41,7 @@ _CHAR_TO_KIND = {
     "@": SPAWN,
 }
 OBSTACLE_KINDS = (ISLAND, AIRCRAFT_BODY, ELEVATOR)
-BUILTIN_LAYOUTS = ("small", "large")
+BUILTIN_LAYOUTS = ("small", "large", "carrier", "carrier_large")
 #: distance of a cell from which a point cannot be reached
 UNREACHABLE = np.iinfo(np.int32).max // 2
 
@@ -134,7 +134,7 @@ def parse_map(text: str, name: str = "custom") -> Layout:
 
 
 def load_layout(layout: str | Path | Layout) -> Layout:
-    """Resolve ``layout``: a built-in name (``"small"``, ``"large"``), a path to a map file,
+    """Resolve ``layout``: a built-in name (:data:`BUILTIN_LAYOUTS`), a path to a map file,
     a map given inline as text (it contains a newline), or an already parsed :class:`Layout`."""
     if isinstance(layout, Layout):
         return layout
