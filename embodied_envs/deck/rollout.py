@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from embodied_envs.deck.core import DeckCore
 from embodied_envs.deck.heuristic import HeuristicPolicy
+from embodied_envs.deck.jit_cache import deck_kernels, note_if_cold
 from embodied_envs.deck.planner import PlannerPolicy
 from embodied_envs.deck.render import render_deck
 
@@ -44,7 +45,9 @@ def run_deck_rollout(
     """Run ``episodes`` episodes on one deck; episode ``k`` is seeded ``seed + k``.
 
     Returns ``{"env_kwargs", "policy", "seed", "episodes": [metrics...], "summary": {...}}``.
-    The first episode is written to ``video`` (GIF, or MP4 by extension) when given.
+    The first episode is written to ``video`` (GIF, or MP4 by extension) when given. When the
+    simulator's numba kernels are not in the disk cache yet (first use), one line on stderr says
+    that they are being compiled (:mod:`embodied_envs.deck.jit_cache`).
     """
     core = DeckCore(num_envs=1, **env_kwargs)
     if policy == "heuristic":
@@ -58,6 +61,9 @@ def run_deck_rollout(
             return random_valid_actions(core, rng)
     else:
         raise ValueError(f"policy must be 'random', 'heuristic' or 'planner', got {policy!r}")
+    # the first run after an install (or an edit of the simulator) compiles its kernels: say so,
+    # or the progress bar sits at 1/N for a minute
+    note_if_cold(deck_kernels(core.num_envs, policy))
     results, frames = [], []
     total = episodes * core.cfg.max_cycles
     with tqdm(total=total, disable=not progress, desc=f"{policy} rollout", unit="step") as bar:
