@@ -14,7 +14,9 @@ inside a constructor.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import inspect
+import os
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -257,6 +259,8 @@ def run_zoo(script: str, argv: Sequence[str]) -> int:
             argv = zoo_train_argv(argv)
     elif script == "enjoy":
         from rl_zoo3.enjoy import enjoy as entry
+        if not wants_help:
+            argv = headless_enjoy_argv(argv)
     elif script == "record_video":
         import runpy
 
@@ -267,6 +271,32 @@ def run_zoo(script: str, argv: Sequence[str]) -> int:
     with _argv(f"embodied {script.replace('_', '-')}", argv):
         entry()
     return 0
+
+
+def window_unavailable() -> str | None:
+    """Why rl_zoo3's ``enjoy`` could not open a window here (None: it can).
+
+    Its window is Gymnasium's ``HumanRendering`` over our ``rgb_array`` frames, which needs
+    pygame and, on Linux, a display.
+    """
+    if importlib.util.find_spec("pygame") is None:
+        return "pygame is not installed (pip install pygame to watch in a window)"
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+    return None
+
+
+def headless_enjoy_argv(argv: Sequence[str], stream: Any = None) -> list[str]:
+    """``enjoy``'s flags, with ``--no-render`` added (and one line on ``stream``, stderr, saying
+    why) when no window can open: the episodes still run and print their returns; ``embodied
+    record-video`` writes them to an MP4 instead."""
+    argv = list(argv)
+    reason = None if "--no-render" in argv else window_unavailable()
+    if reason is not None:
+        print(f"embodied enjoy: {reason}: running without a window (--no-render); "
+              f"'embodied record-video' writes an MP4 instead", file=stream or sys.stderr)  # fmt: skip
+        argv.append("--no-render")
+    return argv
 
 
 @contextlib.contextmanager

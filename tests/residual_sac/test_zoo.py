@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
+import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -32,7 +34,7 @@ SMOKE = {"n_timesteps": 120, "policy": "DrQPolicy", "beta": "phase", "batch_size
          "policy_kwargs": "dict(net_arch=[32, 32], features_extractor_kwargs=dict(encoder_hidden=8))"}
 
 
-def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
+def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path, monkeypatch, capsys):
     conf = _conf(tmp_path, SMOKE)
     rc = main(["train", "--algo", "residual_sac", "--env", STATE_ID, "--conf-file", str(conf),
                "-f", str(tmp_path / "logs"), "--seed", "3", "--eval-freq", "100", "--eval-episodes", "1",
@@ -53,10 +55,15 @@ def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
     assert a_u.shape == (6,) and np.all(np.abs(a_u) <= 1)
     env.close()
 
-    # rl_zoo3's own enjoy runs the saved model (the executed blend) through `embodied enjoy`
+    # rl_zoo3's own enjoy runs the saved model (the executed blend) through `embodied enjoy`, as the
+    # README writes it (no --no-render): headless, it runs without a window and says so
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    capsys.readouterr()
     rc = main(["enjoy", "--algo", "residual_sac", "--env", STATE_ID, "-f", str(tmp_path / "logs"), "--exp-id", "1",
-               "-n", "20", "--no-render", "--deterministic", "--env-kwargs", "horizon:30"])
+               "-n", "20", "--deterministic", "--env-kwargs", "horizon:30"])
     assert rc == 0
+    assert "running without a window (--no-render)" in capsys.readouterr().err
 
     out = tmp_path / "eval.json"
     rc = main(["eval", "--algo", "residual_sac", "--env", STATE_ID, "--folder", str(run), "--n-episodes", "2",
@@ -68,6 +75,30 @@ def test_train_through_rl_zoo_saves_a_model_that_loads_and_predicts(tmp_path):
         assert set(final) == {"l_x_mm", "lateral_mm", "tilt_deg", "inside", "force", "depth_mm"}
         assert final["inside"] in (0.0, 1.0) and final["lateral_mm"] >= 0.0
         assert ep["success"] == 0.0 or (final["inside"] == 1.0 and final["l_x_mm"] < final["depth_mm"])
+
+
+def test_enjoy_renders_only_where_a_window_can_open(monkeypatch):
+    import io
+
+    from embodied_algos import zoo
+
+    monkeypatch.setattr(zoo, "window_unavailable", lambda: None)
+    assert zoo.headless_enjoy_argv(["--algo", "sac"]) == ["--algo", "sac"]  # a window: rl_zoo3 renders
+    monkeypatch.setattr(zoo, "window_unavailable", lambda: "no display")
+    out = io.StringIO()
+    assert zoo.headless_enjoy_argv(["--algo", "sac"], stream=out) == ["--algo", "sac", "--no-render"]
+    assert out.getvalue().startswith("embodied enjoy: no display: running without a window")
+    out = io.StringIO()
+    assert zoo.headless_enjoy_argv(["--no-render"], stream=out) == ["--no-render"] and out.getvalue() == ""
+    monkeypatch.undo()
+    monkeypatch.setenv("DISPLAY", ":0")
+    if importlib.util.find_spec("pygame") is None:
+        assert "pygame is not installed" in zoo.window_unavailable()
+    elif sys.platform.startswith("linux"):
+        assert zoo.window_unavailable() is None
+        monkeypatch.delenv("DISPLAY")
+        monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+        assert "no display" in zoo.window_unavailable()
 
 
 @pytest.mark.parametrize(("patch", "message"), [
