@@ -460,15 +460,41 @@ INSERTION_SUMMARY = ("success", "return", "mean_q", "peak_force")
 
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
-    """One line per headline metric of an :func:`evaluate` result: mean and 95 % interval."""
+    """One line per headline metric of an :func:`evaluate` result: mean and 95 % interval.
+
+    The interval is the Wilson score interval for insertion's success, else the Student-t
+    interval of the mean over episodes, clipped to the metric's range (a count's at 0); a line
+    whose interval was clipped says so.
+    """
     metrics = result["metrics"]
     lines = []
     names, width = (DECK_SUMMARY, 24) if "success_rate" in metrics else (INSERTION_SUMMARY, 12)
     for name in names:
         m = metrics[name]
-        lo, hi = (m["wilson95_low"], m["wilson95_high"]) if "wilson95_low" in m else (m["ci95_low"], m["ci95_high"])
-        lines.append(f"{name:>{width}}: {m['mean']:.3f}  (95% CI {lo:.3f} .. {hi:.3f}, n={m['n']})")
+        if "wilson95_low" in m:
+            lo, hi, how = m["wilson95_low"], m["wilson95_high"], "Wilson"
+        else:
+            lo, hi, how = m["ci95_low"], m["ci95_high"], _t_how(m)
+        lines.append(f"{name:>{width}}: {m['mean']:.3f}  (95% CI {lo:.3f} .. {hi:.3f}, n={m['n']}, {how})")
     return lines
+
+
+def _t_how(m: dict[str, Any]) -> str:
+    """``"t"``, or ``"t, clipped at ..."`` naming the bounds where the symmetric Student-t
+    interval (recomputed from ``std`` and ``n``) reached past the metric's range and
+    :func:`~embodied_algos.evaluation.confidence_interval` clipped it."""
+    import math
+
+    from scipy import stats
+
+    n, std, mean = m["n"], m["std"], m["mean"]
+    if n < 2 or not math.isfinite(std) or not math.isfinite(mean):
+        return "t"
+    half = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n))
+    tol = 1e-9 * (1.0 + abs(mean) + half)
+    clipped = [f"{m['ci95_low']:g}"] if mean - half < m["ci95_low"] - tol else []
+    clipped += [f"{m['ci95_high']:g}"] if mean + half > m["ci95_high"] + tol else []
+    return f"t, clipped at {' and '.join(clipped)}" if clipped else "t"
 
 
 __all__ = [

@@ -5,6 +5,9 @@ so their JSON files have one format::
 
     {"algo", "env_id", "env_kwargs", "n_episodes", "seed",
      "metrics": {name: {"mean", "std", "ci95_low", "ci95_high", "n"}}, "episodes": [...]}
+
+The interval is the 95 % Student-t interval of the mean over episodes, clipped to the range the
+metric can take (:data:`METRIC_RANGES`: counts >= 0, rates in [0, 1]).
 """
 
 from __future__ import annotations
@@ -38,8 +41,23 @@ EVAL_METRICS = (
 DeckPolicy = Callable[[TensorDictBase], torch.Tensor]
 
 
-def confidence_interval(values: np.ndarray, level: float = 0.95) -> dict[str, float]:
-    """Mean, std and the Student-t confidence interval of the mean (NaNs dropped)."""
+#: the range each per-episode metric can take; :func:`evaluate_deck` clips its interval to it
+METRIC_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "success_rate": (0.0, 1.0),
+    "cumulative_reward_mean": (None, None),
+    **{name: (0.0, None) for name in EVAL_METRICS if name.startswith(("collisions", "requests_"))},
+}
+
+
+def confidence_interval(values: np.ndarray, level: float = 0.95, low: float | None = None,
+                        high: float | None = None) -> dict[str, float]:  # fmt: skip
+    """Mean, std and the Student-t confidence interval of the mean (NaNs dropped).
+
+    ``low`` / ``high``: the range the metric can take (a count's ``low`` is 0, a rate's range is
+    [0, 1]). The t interval is symmetric about the mean and can reach past it (a count of
+    collisions with mean 7.9 over a few spread-out episodes gets a lower bound of -3.2); it is
+    clipped there, since the mean cannot lie outside the range either.
+    """
     v = np.asarray(values, dtype=np.float64)
     v = v[~np.isnan(v)]
     n = len(v)
@@ -48,7 +66,12 @@ def confidence_interval(values: np.ndarray, level: float = 0.95) -> dict[str, fl
     mean = float(v.mean())
     std = float(v.std(ddof=1)) if n > 1 else 0.0
     half = float(stats.t.ppf(0.5 + level / 2, n - 1) * std / math.sqrt(n)) if n > 1 else 0.0
-    return {"mean": mean, "std": std, "ci95_low": mean - half, "ci95_high": mean + half, "n": n}
+    lo, hi = mean - half, mean + half
+    if low is not None:
+        lo = max(lo, float(low))
+    if high is not None:
+        hi = min(hi, float(high))
+    return {"mean": mean, "std": std, "ci95_low": lo, "ci95_high": hi, "n": n}
 
 
 @torch.no_grad()
@@ -99,7 +122,8 @@ def evaluate_deck(
         "n_episodes": n_episodes,
         "seed": seed,
         "stochastic": stochastic,
-        "metrics": {name: confidence_interval(np.array([e[name] for e in episodes])) for name in EVAL_METRICS},
+        "metrics": {name: confidence_interval(np.array([e[name] for e in episodes]), 0.95, *METRIC_RANGES[name])
+                    for name in EVAL_METRICS},  # fmt: skip
         "episodes": episodes,
     }
     if out is not None:

@@ -24,6 +24,11 @@ from embodied_algos.evaluation import confidence_interval
 
 InsertionPolicy = Callable[[dict[str, np.ndarray]], np.ndarray]
 EPISODE_METRICS = ("success", "return", "steps", "peak_force", "sim_diverged", "mean_q")
+#: the range of each metric: its t interval is clipped to it (success also gets a Wilson interval)
+METRIC_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "success": (0.0, 1.0), "return": (None, None), "steps": (0.0, None), "peak_force": (0.0, None),
+    "sim_diverged": (0.0, 1.0), "mean_q": (None, None),
+}  # fmt: skip
 
 
 def planner_policy(obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -125,7 +130,8 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
     finally:
         env.close()
     successes = int(sum(e["success"] for e in episodes))
-    metrics = {name: confidence_interval(np.array([e[name] for e in episodes])) for name in EPISODE_METRICS}
+    metrics = {name: confidence_interval(np.array([e[name] for e in episodes]), 0.95, *METRIC_RANGES[name])
+               for name in EPISODE_METRICS}  # fmt: skip
     metrics["success"]["wilson95_low"], metrics["success"]["wilson95_high"] = wilson_interval(successes, n_episodes)
     result = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs or {}, "n_episodes": n_episodes,
               "seed": seed, "metrics": metrics, "episodes": episodes}
