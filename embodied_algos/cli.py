@@ -180,6 +180,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="cells at once (default: CPUs)")
     sw.add_argument("--resume", action="store_true", help="skip cells whose JSON says ok; continue interrupted edpf_bdr cells from their checkpoint")
     sw.add_argument("--results-dir", default="results", help="results/<sweep name>/ goes here")
+    sw.add_argument("--checkpoint-sync", type=float, default=300.0, metavar="SECONDS",
+                    help="an edpf_bdr cell on another node sends its newest checkpoint to the driver at most "
+                         "every SECONDS (0: each one; default 300)")  # fmt: skip
     sw.add_argument("--only", action="append", default=[], metavar="AXIS=LABEL[,LABEL]",
                     help="run only the cells with these labels (repeatable, 'seed' filters seeds), "
                          "e.g. --only task=RJ45 --only seed=0,1")  # fmt: skip
@@ -329,9 +332,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(describe_plan(plan_sweep(args.conf_file, args.results_dir, resume=args.resume, only=args.only)))
         return 0
+    if not args.checkpoint_sync >= 0:  # also NaN
+        raise UsageError(f"--checkpoint-sync must be a number of seconds >= 0, got {args.checkpoint_sync}")
     summary = run_sweep(args.conf_file, results_dir=args.results_dir, address=args.address,
                         max_concurrent=args.max_concurrent, resume=args.resume, progress=not args.no_progress,
-                        only=args.only)  # fmt: skip
+                        only=args.only, checkpoint_sync_s=args.checkpoint_sync)  # fmt: skip
     return 1 if summary["failed"] else 0
 
 

@@ -4,6 +4,8 @@
   expanded into a deterministic list of :class:`Cell` with stable ids.
 * :mod:`~embodied_algos.sweep.cell` — one cell through the ``embodied`` command's own code path.
 * :mod:`~embodied_algos.sweep.runner` — every cell on Ray (local or a cluster), resumable.
+* :mod:`~embodied_algos.sweep.remote` — a cell on another node of a cluster: run in a scratch
+  folder there, its folder (and checkpoints while it trains) sent back to the driver through Ray.
 * :mod:`~embodied_algos.sweep.report` — markdown tables (mean ± 95 % CI over seeds) and PNG plots.
 
 ``embodied sweep --conf-file experiments/<name>.yml`` and ``embodied report results/<name>`` are the

@@ -6,13 +6,16 @@
   mapping), the package version, the cell list;
 * ``cells/<cell_id>.json`` — one record per cell (config, status, eval metrics, curve, timings,
   error and traceback of a failed cell), written by the driver as each cell finishes;
-* ``runs/<cell_id>/`` — the cell's run folder, ``eval.json`` and ``cell.log`` (on the node that ran
-  it; on a multi-node cluster give the nodes a shared ``--results-dir``).
+* ``runs/<cell_id>/`` — the cell's run folder, ``eval.json`` and ``cell.log``. A cell that runs on
+  another node of a cluster runs in a scratch folder there and its folder comes back through Ray
+  (:mod:`~embodied_algos.sweep.remote`): the driver writes it here, also the checkpoints of an
+  EDPF-BDR cell while it trains, so no shared filesystem is needed.
 
 A failed cell is recorded and the others go on; ``resume=True`` skips cells whose JSON says ``ok``
-(failed and missing cells run again; an EDPF-BDR cell interrupted mid-training continues from its
-last checkpoint, see :func:`~embodied_algos.sweep.cell.resumable_run`). :func:`plan_sweep` says which cells a run would train, without
-starting anything (``embodied sweep --dry-run``).
+(failed and missing cells run again; an EDPF-BDR cell interrupted mid-training continues from the
+last checkpoint in this folder, see :func:`~embodied_algos.sweep.cell.resumable_run`, which the
+driver sends to the node that runs it). :func:`plan_sweep` says which cells a run would train,
+without starting anything (``embodied sweep --dry-run``).
 """
 
 from __future__ import annotations
@@ -27,8 +30,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from embodied_algos.sweep.cell import _versions, git_commit, resumable_run, run_cell
+from embodied_algos.sweep.cell import _versions, git_commit, resumable_run
 from embodied_algos.sweep.config import Cell, SweepConfig, expand, load_sweep, select_cells
+from embodied_algos.sweep.remote import (
+    CHECKPOINT,
+    cell_task,
+    pack_folder,
+    replace_folder,
+    rewrite_paths,
+)
+
+#: least seconds between two checkpoints of a training EDPF-BDR cell sent from its node to the driver
+CHECKPOINT_SYNC_S = 300.0
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -71,6 +84,54 @@ def sweep_manifest(cfg: SweepConfig, cells: list[Cell], extra: dict[str, Any] | 
     }
 
 
+def _driver_node() -> str | None:
+    """The driver's Ray node id; None through Ray Client (then the driver is on no node)."""
+    import ray
+
+    with contextlib.suppress(Exception):
+        from ray.util.client import ray as client
+
+        if client.is_connected():
+            return None
+    return ray.get_runtime_context().get_node_id()
+
+
+def interrupted_folder(runs_dir: Path, cell: Cell) -> Path | None:
+    """``runs/<cell_id>/`` when it may hold an EDPF-BDR run to resume (it has a checkpoint file).
+
+    That folder is what ``resume`` sends to the node that runs the cell; the node checks the
+    checkpoint there (:func:`~embodied_algos.sweep.cell.resumable_run`: readable, same seed) and
+    starts the cell over otherwise, so the driver reads no checkpoint itself.
+    """
+    folder = runs_dir / cell.cell_id
+    return folder if cell.algo == "edpf_bdr" and any(folder.rglob(CHECKPOINT)) else None
+
+
+def receive_cell(record: dict[str, Any], archive: bytes | None, cell_folder: Path) -> dict[str, Any]:
+    """Put a cell's shipped folder at ``cell_folder`` and point its record's paths there.
+
+    ``archive`` None: the cell ran in ``cell_folder`` itself (on the driver's node); the record is
+    returned as it is.
+    """
+    if archive is None:
+        return record
+    replace_folder(archive, cell_folder)
+    shipped = record.pop("artefacts", {})
+    record = rewrite_paths(record, shipped["scratch"], str(cell_folder))
+    record["artefacts"] = {**shipped, "driver_folder": str(cell_folder)}
+    return record
+
+
+@dataclass
+class _Running:
+    """A cell in flight: its task's stream, when it started, what the driver has received."""
+
+    cell: Cell
+    started: float
+    payload: list[Any]
+    snapshots: int = 0
+
+
 def _failed_record(cell: Cell, exc: BaseException, started: float) -> dict[str, Any]:
     """A cell whose Ray task itself died (worker crash, out of memory, cancelled)."""
     return {**cell.to_dict(), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
@@ -100,8 +161,8 @@ def plan_sweep(
     """Expand ``conf_file``, apply ``only`` and ``resume`` against ``results_dir``; nothing runs or is written.
 
     With ``resume`` and ``find_partial``, the plan also says which cells would continue an
-    interrupted run (``partial``; it reads their checkpoints). :func:`run_sweep` skips that: each
-    cell looks for its own run where it runs.
+    interrupted run (``partial``; it reads their checkpoints). :func:`run_sweep` skips that: it
+    sends each interrupted cell's folder to the node that runs the cell, which checks it there.
     """
     cfg = load_sweep(conf_file)
     cells = expand(cfg)
@@ -161,8 +222,13 @@ def run_sweep(
     resume: bool = False,
     progress: bool = True,
     only: list[str] | None = None,
+    checkpoint_sync_s: float | None = CHECKPOINT_SYNC_S,
 ) -> dict[str, Any]:
     """Run every cell of ``conf_file`` on Ray and write ``results/<sweep>/``.
+
+    A cell placed on the driver's node writes ``runs/<cell_id>/`` in place; one placed on another
+    node runs in a scratch folder there, and its folder comes back through Ray into
+    ``runs/<cell_id>/`` (:mod:`~embodied_algos.sweep.remote`).
 
     Args:
         conf_file: the sweep YAML (:mod:`embodied_algos.sweep.config`).
@@ -172,10 +238,13 @@ def run_sweep(
             process already has).
         max_concurrent: cells in flight at once (default: the cluster's CPUs / ``cpus_per_cell``).
         resume: skip cells whose JSON says ``ok``, and continue interrupted EDPF-BDR cells from
-            their last checkpoint.
+            their last checkpoint in ``runs/<cell_id>/`` (sent to the node that runs the cell).
         progress: a tqdm bar over cells with done / failed / running counts.
         only: ``AXIS=LABEL[,LABEL...]`` filters (:func:`~embodied_algos.sweep.config.select_cells`):
             run only the matching cells; ``sweep.json`` still lists the whole grid.
+        checkpoint_sync_s: a training EDPF-BDR cell on another node sends its folder to the driver
+            when it wrote a new checkpoint, at most every this many seconds (0: every checkpoint;
+            None: only the finished folder comes back, and a cell cut off there starts over).
 
     Returns:
         ``{"sweep_dir", "total", "ok", "failed", "skipped", "failed_ids"}``.
@@ -185,6 +254,8 @@ def run_sweep(
 
     if max_concurrent is not None and max_concurrent < 1:
         raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
+    if checkpoint_sync_s is not None and not checkpoint_sync_s >= 0:  # also NaN
+        raise ValueError(f"checkpoint_sync_s must be >= 0 or None, got {checkpoint_sync_s}")
     plan = plan_sweep(conf_file, results_dir, resume=resume, only=only, find_partial=False)
     cfg, cells, selected, todo, sweep_dir = plan.cfg, plan.cells, plan.selected, plan.todo, plan.sweep_dir
     skipped = len(plan.skipped)
@@ -201,31 +272,66 @@ def run_sweep(
     try:
         cluster_cpus = float(ray.cluster_resources().get("CPU", 1))
         k = max_concurrent or max(1, int(cluster_cpus // cfg.cpus_per_cell))
+        driver_node = _driver_node()
         _write_json(sweep_dir / "sweep.json", sweep_manifest(cfg, cells, {
             "run": {"address": address or "local", "max_concurrent": k, "cluster_cpus": cluster_cpus,
                     "resume": resume, "only": list(only or []), "driver_host": platform.node(),
+                    "driver_node": driver_node, "checkpoint_sync_s": checkpoint_sync_s,
                     "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}))  # fmt: skip
-        remote = ray.remote(max_calls=1 if cfg.fresh_worker else 0)(run_cell).options(
-            num_cpus=cfg.cpus_per_cell, name=f"sweep:{cfg.name}")  # fmt: skip
+        # max_retries=0: a cell whose worker or node dies is recorded failed (``--resume`` continues
+        # it from the last checkpoint received); a replay of a stream of timed snapshots would not
+        # yield what the first attempt did
+        remote = ray.remote(max_calls=1 if cfg.fresh_worker else 0)(cell_task).options(
+            num_cpus=cfg.cpus_per_cell, name=f"sweep:{cfg.name}", max_retries=0)  # fmt: skip
         counts = {"ok": 0, "failed": 0}
         failed_ids: list[str] = []
         pending = list(reversed(todo))  # pop() from the end keeps the grid's order
-        running: dict[Any, tuple[Cell, float]] = {}
+        running: dict[Any, _Running] = {}  # the task's ObjectRefGenerator -> the cell
         bar = tqdm(total=len(todo), desc=f"sweep {cfg.name}", unit="cell", disable=not progress)
         try:
             while pending or running:
                 while pending and len(running) < k:
                     cell = pending.pop()
-                    ref = remote.remote(cell.to_dict(), str(runs_dir), resume=resume)
-                    running[ref] = (cell, time.time())
+                    # an interrupted run on the driver goes to whichever node runs the cell
+                    partial = interrupted_folder(runs_dir, cell) if resume else None
+                    payload = [] if partial is None else [ray.put(pack_folder(partial))]
+                    gen = remote.remote(cell.to_dict(), str(runs_dir), resume=resume, payload=payload,
+                                        driver_node=driver_node, sync_s=checkpoint_sync_s)  # fmt: skip
+                    running[gen] = _Running(cell, time.time(), payload)
                 bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=len(running), skipped=skipped)
                 ready, _ = ray.wait(list(running), num_returns=1)
-                for ref in ready:
-                    cell, t0 = running.pop(ref)
+                for gen in ready:
+                    entry = running[gen]
+                    cell, t0 = entry.cell, entry.started
                     try:
-                        record = ray.get(ref)
+                        item = ray.get(next(gen))
+                    except StopIteration:  # cell_task always ends with "done": its worker went away
+                        item = ("died", RuntimeError("the cell's task ended without a result"))
                     except Exception as exc:  # noqa: BLE001 - the task died; record it and go on
-                        record = _failed_record(cell, exc, t0)
+                        item = ("died", exc)
+                    folder = runs_dir / cell.cell_id
+                    if item[0] == "snapshot":  # a training cell's newest checkpoint, from its node
+                        try:
+                            replace_folder(item[1], folder)
+                            entry.snapshots += 1
+                        except OSError as exc:  # the cell trains on; its final folder may still land
+                            bar.write(f"cell {cell.cell_id}: its checkpoint could not be written to {folder}: {exc}")
+                        continue
+                    del running[gen]
+                    if item[0] == "done":
+                        try:
+                            record = receive_cell(item[1], item[2], folder)
+                        except Exception as exc:  # noqa: BLE001 - e.g. the driver's disk is full
+                            record = {**item[1], "status": "failed",
+                                      "error": f"its folder could not be written to {folder}: {type(exc).__name__}: {exc}",
+                                      "traceback": "".join(traceback.format_exception(exc))}  # fmt: skip
+                    else:
+                        with contextlib.suppress(Exception):  # a lost snapshot: the task may still run
+                            ray.cancel(gen, force=True)
+                        record = _failed_record(cell, item[1], t0)
+                        if entry.snapshots:  # resume continues from the last checkpoint received
+                            record["artefacts"] = {"snapshots": entry.snapshots, "driver_folder": str(folder)}
+                    del item
                     _write_json(cell_json_path(sweep_dir, cell.cell_id), record)
                     ok = record.get("status") == "ok"
                     counts["ok" if ok else "failed"] += 1
@@ -237,9 +343,9 @@ def run_sweep(
                     bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=len(running), skipped=skipped)
             bar.set_postfix(done=counts["ok"], failed=counts["failed"], running=0, skipped=skipped)
         finally:
-            for ref in running:  # interrupted: stop what is still running; resume picks it up
+            for gen in running:  # interrupted: stop what is still running; resume picks it up
                 with contextlib.suppress(Exception):
-                    ray.cancel(ref, force=True)
+                    ray.cancel(gen, force=True)
             bar.close()
     finally:
         if started_ray:
