@@ -66,6 +66,8 @@ INSERT_MARGIN = 2
 #: large that the class decides; inside a class, time away from the goal (capped at ``horizon``).
 #: An age-first order (class as a tie-break) did worse in one-lane corridors on our test maps.
 CLASS_WEIGHT = 1e6
+#: Robots sent to one supply point (for a request or to top up) beyond which idle robots wait.
+PRELOAD_CAP = 2
 #: Below this slip probability the sway precautions are off.
 SLIP_THRESHOLD = 0.02
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -460,16 +462,25 @@ def _plan_deck(
                     slack[i] = 1 << 20
                 need[k] = need0
 
-    # ---- 3. idle robots: top up, or park out of the way
+    # ---- 3. idle robots: top up (the nearest first, a few per supply point so that they do not
+    # jam it), or park out of the way
+    near_s = np.full(n, UNREACH, np.int64)
     for i in range(n):
+        if task[i] < 0:
+            for s in range(n_supply):
+                near_s[i] = min(near_s[i], fields[b, s, cell[i]])
+    for i in np.argsort(near_s):
         if task[i] >= 0:
             continue
+        mode[i] = PARK
         li = load[b, i]
         if preload and li < capacity and (li + quantum <= capacity or li == 0):
             best_s = -1
             best_d = UNREACH
             for s in range(n_supply):
                 d = fields[b, s, cell[i]]
+                if heading[s] >= PRELOAD_CAP:
+                    continue
                 if d < UNREACH and d + QUEUE_PENALTY * heading[s] < best_d:
                     best_d = d + QUEUE_PENALTY * heading[s]
                     best_s = s
@@ -477,8 +488,6 @@ def _plan_deck(
                 mode[i] = PRELOAD
                 gsel[i] = best_s
                 heading[best_s] += 1
-                continue
-        mode[i] = PARK
     # parking cells: keep the previous one while still good, else the best free one. Tiers: a
     # parking cell clear of the other parked robots; a parking cell next to one; any other cell
     # but a supply or service point (a crowded deck); never a cell another robot parks on.
@@ -616,11 +625,11 @@ def _plan_deck(
                     v = ci if a == 4 else nb[ci, a]
                     if v < 0 or dynb[v]:
                         continue
-                    if sway and a < 4 and a != down_a and inh[i] > sway_slack:
+                    if sway and a < 4 and a != down_a:
                         sc = nb[ci, down_a]
                         if sc >= 0 and (occ[sc] >= 0 or occ_to[sc] >= 0):
                             continue
-                        if caution >= 2 and (sc < 0 or dynb[sc]):
+                        if caution >= 2 and inh[i] > sway_slack and (sc < 0 or dynb[sc]):
                             continue
                     if mode[i] == PARK:
                         d = park_field[b, i, v]
@@ -713,7 +722,7 @@ def _plan_deck(
         for i in range(n):
             final[tgt[i]] = i
         for i in range(n):
-            if tgt[i] != cell[i] and tgt[i] != nb[cell[i], down_a] and inh[i] > sway_slack:
+            if tgt[i] != cell[i] and tgt[i] != nb[cell[i], down_a]:
                 sc = nb[cell[i], down_a]
                 if sc >= 0 and final[sc] >= 0 and final[sc] != i:
                     tgt[i] = cell[i]
