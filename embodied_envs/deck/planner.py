@@ -1,46 +1,52 @@
 """An expert reference planner for the deck: centralised, full-state, collision-free.
 
-Every step, for every deck, from scratch (nothing is carried over but a few tie-breaking and
-fairness counters):
+Every step, for every deck, from scratch (carried over are only fairness and tie-breaking
+counters: time away from the goal, the last request, the parking cell):
 
 1. **Tasks** (earliest deadline first). Requests are taken in order of ``t_due``; each is covered
    by the robots that can finish it soonest: a loaded robot drives to the service point, an empty
-   (or topping-up) robot goes through the supply point that makes its round trip shortest. A
-   request's *need* is its remaining amount minus what the robots already given to it carry or
-   will fetch, so several robots may share one request. A robot is only given a request it can
-   finish inside ``[t_open, t_due]`` by its shortest-path estimate (a lower bound, so nothing
-   feasible is skipped); unloading waits for ``t_open`` (before it, unloading is an execution
-   error). Loads stop before they would overload.
-2. **Idle robots** top up to capacity at the nearest supply point (``preload``; a loaded robot
-   parked next to the aircraft answers a new request in a few steps), then park on cells chosen
-   to stay out of the way: never a supply or service point or a cell next to one, never a
-   one-lane passage, never next to another parked robot.
-3. **Moves**: PIBT (priority inheritance with backtracking, Okumura et al. 2022) over the
-   per-goal distance fields, which are recomputed with the sudden obstacles whenever they change.
+   (or topping-up) robot goes through the supply point that makes its trip shortest. A request's
+   *need* is its remaining amount minus what the robots already given to it carry or will fetch,
+   so several robots may share one request. A robot is only given a request it can finish inside
+   ``[t_open, t_due]`` by its shortest-path estimate (a lower bound, so nothing feasible is
+   skipped); unloading waits for ``t_open`` (before it, unloading is an execution error). A robot
+   that carries it all beats one that brings part (``PARTIAL``), and a part is only sent when a
+   second trip can bring the rest in time; a robot serves another request first when it lies on
+   the way and the first still makes it (insertion). Loads stop before they would overload.
+2. **Idle robots** top up to capacity (``preload``: a loaded robot parked near the aircraft
+   answers a new request in a few steps; nearest first, at most ``PRELOAD_CAP`` robots heading
+   to a supply point), then park out of the way (:func:`parking_rank`): never on a supply or
+   service point, and, while there is room, neither next to one, nor on a one-lane cell, nor
+   next to another parked robot.
+3. **Moves**: PIBT (priority inheritance with backtracking, Okumura et al., AIJ 2022) over
+   per-goal distance fields that are recomputed with the sudden obstacles whenever they change.
    The robot with the highest priority takes its best cell; a robot standing there inherits the
-   priority and must make room, recursively; a chain that cannot make room makes its head try the
+   priority and must make room, recursively; a chain that cannot make room makes its head try its
    next cell. The result has by construction no vertex conflict, no swap and no move into a robot
-   that stays, and robots may follow each other into vacated cells (the core allows that), so a
-   robot with no task is simply pushed out of the way when someone needs its cell. Priorities:
-   robots with a request first, then robots topping up, then idle ones; inside a class the robot
-   that has been away from its goal longest, then the most urgent (least slack). That aging is
-   what makes PIBT reach every goal in graphs where every edge lies on a cycle.
-4. **Safety filter**: the chosen moves go through the core's own conflict rules (obstacles and
-   the deck edge, swaps, iterated vertex conflicts); every move that would be blocked becomes a
-   wait. Step 3 never produces one, so without disturbances the planner never collides.
+   that stays, and robots follow each other into vacated cells (the core allows that), so a robot
+   with no task is simply pushed out of the way when someone needs its cell. Where two robots
+   must pass each other in a dead end or a one-lane corridor, the swap technique of LaCAM*
+   (Okumura, IJCAI 2023) makes the pusher back off and pull the other one out. Priorities:
+   robots with a request, then robots topping up, then idle ones; inside a class the robot that
+   has been away from its goal longest (capped at ``horizon`` steps, beyond which the ties break
+   by urgency and a hash), then the least slack.
+4. **Safety filter** (:func:`safety_filter`): the chosen moves go through the core's own conflict
+   rules (obstacles and the deck edge, swaps, iterated vertex conflicts); every move that would
+   be blocked becomes a wait. Step 3 never produces one, so without sway the planner never
+   collides; :attr:`PlannerPolicy.filtered` counts the filter's interventions.
 
 Sway cannot be planned away (a slip is random) but is made cheaper. While the deck rolls, a robot
 does not drive when the cell it would slip into (one row downhill) holds a robot or is claimed by
 a move decided before (``sway_caution`` >= 1), is an obstacle or off the deck (>= 2; a robot with
-at most ``sway_slack`` steps of slack takes that risk rather than miss its deadline), or is the
-final cell of any other robot (>= 3, checked after PIBT; the robots that would follow it are held
-by the safety filter).
+at most ``sway_slack`` steps of slack, its pusher's if it is pushed, takes that risk rather than
+miss its deadline), or is the final cell of any other robot (>= 3, checked after PIBT; the robots
+that would follow it are held by the safety filter).
 
-PIBT is a one-step planner; we use it instead of a windowed space-time A* with reservations
-because replanning every step, it gets the pushing of idle robots and the following into vacated
-cells right without a separate "get out of the way" rule, it cannot deadlock the top-priority
-robot, and it costs O(N) per step. ``horizon`` bounds how long a robot may be kept off its goal
-before its aging priority saturates.
+Why PIBT and not a windowed space-time A* with reservations: replanning every step, PIBT gets
+the pushing of idle robots and the following into vacated cells right without a separate "get
+out of the way" rule, it cannot leave the top-priority robot stuck in maps whose every edge lies
+on a cycle, and it costs O(N) per step, so 64 robots on ``large`` plan in well under a
+millisecond a step.
 """
 
 from __future__ import annotations
@@ -931,11 +937,13 @@ class PlannerPolicy:
         self._goal_cells = (cells[:, 0] * w + cells[:, 1]).astype(np.int64)
         self._n_supply = len(lay.supply_cells)
         self._park_rank = parking_rank(core).reshape(-1)
+        rr, cc = np.divmod(np.arange(h * w), w)
         near_t = np.full(h * w, UNREACH, np.int64)
         for r, c in lay.target_cells:  # Manhattan is enough for a parking preference
-            rr, cc = np.divmod(np.arange(h * w), w)
             near_t = np.minimum(near_t, np.abs(rr - r) + np.abs(cc - c))
         self._near_t = near_t
+        # per deck: distance fields to every supply and service point, and one per robot to its
+        # parking cell (B * N * H * W int32, recomputed when the cell or the obstacles change)
         g = len(self._goal_cells)
         self._fields = np.zeros((b, g, h * w), np.int32)
         self._fields_valid = np.zeros(b, np.uint8)
@@ -953,7 +961,7 @@ class PlannerPolicy:
         self.tasks = np.full((b, n), -1, np.int64)
         self.sway_slack = int(sway_slack)
         cfg = core.cfg
-        self._amp = float(np.radians(cfg.sway_amplitude_deg)) if cfg.disturbance == "sway" else 0.0
+        self._amp = cfg.sway_amplitude_rad  # 0 unless disturbance == "sway", as in the core
         self._omega = 2.0 * np.pi * cfg.sway_frequency_hz
         self._dt = cfg.step_seconds
         self._slip_gain = cfg.slip_gain

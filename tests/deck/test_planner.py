@@ -174,6 +174,34 @@ def test_safety_filter_blocks_exactly_what_the_core_blocks():
     assert n_blocked > 0  # the random moves did conflict
 
 
+def test_random_maps_never_collide():
+    """Random small maps (walls, pockets, unreachable corners, crowds): no collision, no filter
+    intervention, no error, no overload, whatever the map."""
+    rng = np.random.default_rng(7)
+    runs = 0
+    for trial in range(40):
+        h, w = rng.integers(3, 10), rng.integers(3, 14)
+        grid = np.where(rng.random((h, w)) < rng.uniform(0, 0.35), "#", ".")
+        cells = rng.permutation(h * w)[: rng.integers(2, 6)]
+        for k, cell in enumerate(cells):
+            grid[cell // w, cell % w] = "S" if k == 0 or rng.random() < 0.3 else "T"
+        free = int((grid == ".").sum())
+        if free < 2 or not (grid == "T").any():
+            continue
+        n = int(rng.integers(1, free))
+        core = DeckCore(num_envs=1, num_agents=n, layout="\n".join("".join(r) for r in grid),
+                        max_cycles=60, request_window=(20, 40), disturbance="obstacles")  # fmt: skip
+        policy = PlannerPolicy(core, seed=trial)
+        core.reset(seed=trial)
+        while not core.truncated[0]:
+            core.step(policy())
+        m = core.episode_metrics()
+        assert m["collisions"][0] == 0 and policy.filtered[0] == 0, grid
+        assert m["execution_errors"][0] == 0 and m["overloads"][0] == 0, grid
+        runs += 1
+    assert runs >= 20
+
+
 def test_parking_cells_avoid_points_and_passages():
     core = DeckCore(num_envs=1, num_agents=2, layout=CUSTOM_MAP)
     ok = parking_cells(core)
