@@ -1,6 +1,7 @@
 """Planner success, bounded forces, divergence handling, F/T bias, controller tracking."""
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from insertion_helpers import ENV_IDS, EXACT
@@ -59,12 +60,21 @@ def test_contact_phase_switches_during_insertion():
         env.close()
 
 
-def test_diverged_simulation_ends_episode_without_nans(rj45_state):
+def test_diverged_simulation_ends_episode_without_nans(rj45_state, tmp_path, monkeypatch):
+    # MuJoCo logs the warning to MUJOCO_LOG.TXT in the working directory: keep it out of the repo
+    monkeypatch.chdir(tmp_path)
     env = rj45_state
     env.reset(seed=0)
-    env.unwrapped.sim._d.qvel[:7] = 1e6  # a blown-up state
+    d = env.unwrapped.sim._d
+    warned = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+    d.qvel[:7] = 1e6  # a blown-up state
     obs, r, term, trunc, info = env.step(np.zeros(6, np.float32))
-    assert info["sim_diverged"] is True
+    # MuJoCo warned "Nan, Inf or huge value in QACC" and reset the state it could not integrate
+    # (so qpos/qvel alone look fine again): the env reads the warning and flags the episode
+    assert int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > warned
+    assert "QACC" in (tmp_path / "MUJOCO_LOG.TXT").read_text()
+    assert np.all(np.isfinite(d.qvel)) and np.max(np.abs(d.qvel)) < env.unwrapped.sim.max_qvel
+    assert info["sim_diverged"] is True and info["reward_case"] == "diverged"
     assert term and not trunc
     assert np.isfinite(r)
     for v in obs.values():
