@@ -311,10 +311,19 @@ def _train_edpf(n_timesteps: int | None, seed: int | None, log_folder: str | Pat
         return Path(resume)
     conf = conf_file if conf_file is not None else ZOO_CONFIGS / "edpf_bdr.yml"
     cfg = build_config(conf, DECK_ENV_ID, hyperparams, env_kwargs, n_timesteps)
+    _note_deck_compile(cfg.num_envs)
     run_dir = next_run_dir(log_folder, "edpf_bdr", DECK_ENV_ID)
     trainer = EDPFTrainer(cfg, seed=0 if seed is None else seed, log_dir=run_dir, progress=progress)
     trainer.train(cfg.n_timesteps)
     return run_dir
+
+
+def _note_deck_compile(num_envs: int) -> None:
+    """One line on stderr when the deck kernels a TorchRL deck env of ``num_envs`` decks calls are
+    not in numba's disk cache yet (:mod:`embodied_envs.deck.jit_cache`)."""
+    from embodied_envs.deck.jit_cache import deck_kernels, note_if_cold
+
+    note_if_cold(deck_kernels(num_envs, state=True))
 
 
 # ---------------------------------------------------------------------------- load / evaluate
@@ -412,14 +421,16 @@ def evaluate(
                              f"is evaluated on the deck it trained on ({info.env_kwargs})")  # fmt: skip
         from embodied_algos.evaluation import evaluate_deck
 
+        episodes = n_episodes or DEFAULT_EPISODES["deck"]
+        _note_deck_compile(min(episodes, 32))  # evaluate_deck's batch of decks
         if info.algo == "edpf_bdr":  # the checkpoint holds the env kwargs the networks were built for
             from embodied_algos.edpf_bdr.trainer import load_run_policy
 
             policy, deck_kwargs = load_run_policy(info.run_dir, greedy=not stochastic, seed=seed)
         else:
             policy, deck_kwargs = load_policy(info.run_dir, deterministic=not stochastic), info.env_kwargs
-        return evaluate_deck(policy, deck_kwargs, n_episodes=n_episodes or DEFAULT_EPISODES["deck"],
-                             seed=seed, algo=info.algo, out=path, stochastic=stochastic)  # fmt: skip
+        return evaluate_deck(policy, deck_kwargs, n_episodes=episodes, seed=seed, algo=info.algo, out=path,
+                             stochastic=stochastic)  # fmt: skip
     kwargs = {**info.env_kwargs, **(env_kwargs or {})}
     check_insertion_env(info.env_id, kwargs)
     policy = load_policy(info.run_dir, model=model)

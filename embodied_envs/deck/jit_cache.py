@@ -56,11 +56,11 @@ def cold_kernels(kernels: Iterable[Any]) -> list[str]:
     return [getattr(k, "__name__", repr(k)) for k in kernels if is_cached(k) is False]
 
 
-def deck_kernels(num_envs: int, policy: str | None = None) -> list[Any]:
+def deck_kernels(num_envs: int, policy: str | None = None, state: bool = False) -> list[Any]:
     """The numba kernels that a :class:`~embodied_envs.deck.core.DeckCore` of ``num_envs`` decks
     calls from Python on reset, step and observation (the ones it calls from inside these are
-    compiled into them), plus those of ``policy`` (``"heuristic"``, ``"planner"``; None or
-    ``"random"``: none)."""
+    compiled into them), with ``state``: its global state too (the TorchRL env's every step),
+    plus those of ``policy`` (``"heuristic"``, ``"planner"``; None or ``"random"``: none)."""
     from embodied_envs.deck import core, heuristic, observations, planner
 
     parallel = num_envs >= core.PARALLEL_MIN_DECKS
@@ -69,6 +69,8 @@ def deck_kernels(num_envs: int, policy: str | None = None) -> list[Any]:
         core._step_batch_parallel if parallel else core._step_batch_serial,
         observations.observe_batch_parallel if parallel else observations.observe_batch_serial,
     ]
+    if state:
+        kernels.append(observations.state_batch_parallel if parallel else observations.state_batch_serial)
     if policy == "heuristic":
         kernels.append(heuristic._heuristic_actions)
     elif policy == "planner":

@@ -10,6 +10,8 @@ import textwrap
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
+
 from embodied_envs.deck.jit_cache import (
     COLD_MESSAGE,
     cold_kernels,
@@ -74,3 +76,14 @@ def test_the_rollout_kernels_are_cached_once_a_rollout_ran(capsys):
     run_deck_rollout({"num_agents": 2, "max_cycles": 40}, episodes=1, policy="heuristic", video=None, progress=False)
     assert COLD_MESSAGE not in capsys.readouterr().err  # warm: no note
     assert len(deck_kernels(64, "planner")) == 4
+
+
+def test_the_state_kernel_is_listed_for_the_torchrl_env_s_use():
+    from embodied_envs.deck.core import DeckCore
+
+    core = DeckCore(num_envs=2, num_agents=2, max_cycles=40)
+    core.reset(seed=0)
+    core.step(np.zeros((2, 2), np.int64))
+    core.state()
+    kernels = deck_kernels(2, state=True)
+    assert len(kernels) == len(deck_kernels(2)) + 1 and cold_kernels(kernels) == []
