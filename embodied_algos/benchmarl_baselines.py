@@ -2,7 +2,7 @@
 
 :func:`train_baseline` runs **unmodified** BenchMARL algorithms through
 :class:`benchmarl.experiment.Experiment` on :class:`~embodied_envs.integrations.benchmarl.DeckSwarmTask`
-(``SMALL`` with the given deck kwargs); :func:`load_baseline_policy` restores the trained policy
+(``CARRIER``, the deck defaults, with the given deck kwargs); :func:`load_baseline_policy` restores the trained policy
 from the run folder as a :data:`~embodied_algos.evaluation.DeckPolicy`, so that::
 
     run = train_baseline("mappo", {"num_agents": 4}, n_timesteps=500_000, seed=0, log_dir="logs/mappo")
@@ -307,7 +307,7 @@ def train_baseline(
 
     Args:
         algo: one of :data:`BASELINE_ALGOS`.
-        env_kwargs: deck kwargs over the ``SMALL`` task's defaults (``num_agents``, ``layout``,
+        env_kwargs: deck kwargs over the deck defaults (the ``CARRIER`` task) (``num_agents``, ``layout``,
             ``max_cycles``, ``disturbance``, ...), checked by the task.
         n_timesteps: frames to collect (BenchMARL's ``max_n_frames``; one frame = one deck step).
         seed: the experiment's seed (BenchMARL seeds torch and the decks with it).
@@ -329,7 +329,7 @@ def train_baseline(
     if not is_int(n_timesteps) or n_timesteps < 1:
         raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
     algo_cfg, exp_cfg = build_configs(algo, hyperparams)
-    task = DeckSwarmTask.SMALL.get_task(config=dict(env_kwargs or {}))
+    task = DeckSwarmTask.CARRIER.get_task(config=dict(env_kwargs or {}))
     log_dir = Path(log_dir).resolve()
     log_dir.mkdir(parents=True, exist_ok=True)
     exp_cfg.max_n_frames = int(n_timesteps)

@@ -8,7 +8,7 @@ description: >-
   The paper claims higher reward and clearly fewer collisions for EDPF-BDR, without numbers.
 env: embodied_envs/DeckSwarm-v0
 n_timesteps: 500000
-env_kwargs: {layout: small, disturbance: none}
+env_kwargs: {layout: carrier, disturbance: none}
 eval: {n_episodes: 20, seed: 10000}
 seeds: [0, 1, 2]
 grid:

@@ -12,7 +12,7 @@ description: >-
 algo: edpf_bdr
 env: embodied_envs/DeckSwarm-v0
 n_timesteps: 500000
-env_kwargs: {layout: small, disturbance: none}
+env_kwargs: {layout: carrier, disturbance: none}
 eval: {n_episodes: 20, seed: 10000}
 seeds: [0, 1, 2]
 grid:

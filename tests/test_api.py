@@ -25,7 +25,7 @@ def test_train_evaluate_and_load_a_deck_run_from_python(tmp_path):
     info = api.run_info(run)
     assert (info.algo, info.env_id, info.seed, info.is_deck) == ("edpf_bdr", "embodied_envs/DeckSwarm-v0", 2, True)
     # the YAML's deck (layout) under the given kwargs, and the config's frame stack
-    assert info.env_kwargs == {**DECK, "layout": "small", "request_window": [4, 8], "request_lead": [0, 2],
+    assert info.env_kwargs == {**DECK, "layout": "carrier", "request_window": [4, 8], "request_lead": [0, 2],
                                "frame_stack": 4}
     assert api.last_progress(run)["frames"] == "64"
 

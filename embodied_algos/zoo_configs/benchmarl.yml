@@ -12,4 +12,4 @@ default: {}
 embodied_envs/DeckSwarm-v0:
   env_kwargs:
     num_agents: 4
-    layout: small
+    layout: carrier

@@ -43,16 +43,19 @@ class DeckConfig:
     """
 
     # --- deck and agents
+    # The defaults are the calibrated deck `carrier` (docs/deck_swarm.md, "Calibration"): its
+    # layout and request parameters are chosen together, so that the expert planner delivers
+    # >= 95 % at N = 2..8 while the uncoordinated greedy heuristic falls with N.
     num_agents: int = 4
-    layout: Any = "small"
-    max_cycles: int = 200
+    layout: Any = "carrier"
+    max_cycles: int = 300
     capacity: int = 4
     load_quantum: int = 2
     # --- requests (times in steps)
-    request_rate: float = 0.05
+    request_rate: float = 0.02
     request_amount: tuple[int, int] = (1, 4)
-    request_window: tuple[int, int] = (30, 60)
-    request_lead: tuple[int, int] = (0, 5)
+    request_window: tuple[int, int] = (40, 80)
+    request_lead: tuple[int, int] = (0, 20)
     initial_requests: bool = True
     # --- rewards
     rewards: RewardTable = field(default_factory=RewardTable)
@@ -124,6 +127,17 @@ class DeckConfig:
         cfg = cls(rewards=RewardTable(**{k: float(v) for k, v in reward_kwargs.items()}), **kwargs)
         cfg.validate()
         return cfg
+
+    def to_kwargs(self) -> dict[str, Any]:
+        """The config as the flat env kwargs that :meth:`from_kwargs` reads back (ranges as lists)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            if f.name == "rewards":
+                out.update(dataclasses.asdict(self.rewards))
+            else:
+                value = getattr(self, f.name)
+                out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
 
     def validate(self) -> None:
         """Check every value; raise :class:`DeckConfigError` naming the first bad one."""

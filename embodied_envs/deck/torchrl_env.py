@@ -80,7 +80,7 @@ class DeckSwarmTorchEnv(EnvBase):
 
     Args:
         num_envs: number of decks B (the env's ``batch_size`` is ``(B,)``).
-        num_agents: robots per deck N.
+        num_agents: robots per deck N (``None``: the deck default, see ``DeckConfig``).
         seed: seed of every deck's random stream; ``None`` draws fresh entropy at the first reset.
         device: device of the returned tensors (the simulation runs on the CPU).
         flat_observation: also emit ``("agents", "observation_flat")``, the view flattened and
@@ -105,7 +105,7 @@ class DeckSwarmTorchEnv(EnvBase):
     def __init__(
         self,
         num_envs: int = 1,
-        num_agents: int = 4,
+        num_agents: int | None = None,
         seed: int | None = None,
         device: torch.device | str = "cpu",
         flat_observation: bool = False,
@@ -128,7 +128,9 @@ class DeckSwarmTorchEnv(EnvBase):
             raise TypeError(f"seed must be an integer or None, got {seed!r}")
         if not is_int(rollout_buffers) or rollout_buffers < 0:
             raise ValueError(f"rollout_buffers must be an integer >= 0, got {rollout_buffers!r}")
-        self.core = DeckCore(num_envs, num_agents=num_agents, **deck_kwargs)
+        if num_agents is not None:
+            deck_kwargs["num_agents"] = num_agents
+        self.core = DeckCore(num_envs, **deck_kwargs)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.flat_observation = flat_observation
         self.structured_observation = structured_observation

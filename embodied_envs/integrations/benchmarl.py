@@ -23,9 +23,9 @@ Usage::
 
     from embodied_envs.integrations.benchmarl import DeckSwarmTask
 
-    task = DeckSwarmTask.SMALL.get_from_yaml()          # defaults of DeckSwarmTaskConfig
-    # or: DeckSwarmTask.SMALL.get_task(config={"num_agents": 8, "disturbance": "sway"})
-    # or: DeckSwarmTask.SMALL.get_from_yaml("my_deck.yaml")  # any deck kwargs, checked
+    task = DeckSwarmTask.CARRIER.get_from_yaml()        # the deck defaults
+    # or: DeckSwarmTask.CARRIER.get_task(config={"num_agents": 8, "disturbance": "sway"})
+    # or: DeckSwarmTask.CARRIER.get_from_yaml("my_deck.yaml")  # any deck kwargs, checked
     experiment = Experiment(
         task=task,
         algorithm_config=MappoConfig.get_from_yaml(),
@@ -44,9 +44,7 @@ checked when the task is built, an unknown key or a bad value raises
 from __future__ import annotations
 
 import copy
-import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -64,27 +62,13 @@ from embodied_envs.deck.torchrl_env import GROUP, DeckSwarmTorchEnv, episode_met
 _RESERVED = ("num_envs", "seed", "device", "flat_observation", "structured_observation")
 
 
-@dataclass
-class DeckSwarmTaskConfig:
-    """Default config of a deck task; any other deck kwarg may be added to the config dict.
-
-    The fields are the deck kwargs a study varies most; their meaning and defaults are those of
-    :class:`~embodied_envs.deck.config.DeckConfig`.
-    """
-
-    num_agents: int = 4
-    layout: str = "small"
-    max_cycles: int = 200
-    disturbance: str = "none"
-    congestion: bool = True
-    view_radius: int = 3
-    frame_stack: int = 1
-
-
-#: The defaults of each task of :class:`DeckSwarmTask`.
-TASK_DEFAULTS: dict[str, DeckSwarmTaskConfig] = {
-    "SMALL": DeckSwarmTaskConfig(num_agents=4, layout="small", max_cycles=200),
-    "LARGE": DeckSwarmTaskConfig(num_agents=64, layout="large", max_cycles=400),
+#: What each task of :class:`DeckSwarmTask` sets over the deck defaults of
+#: :class:`~embodied_envs.deck.config.DeckConfig` (the one home of every deck default).
+TASK_OVERRIDES: dict[str, dict[str, Any]] = {
+    "CARRIER": {},
+    "CARRIER_LARGE": {"layout": "carrier_large", "num_agents": 64, "max_cycles": 400},
+    "SMALL": {"layout": "small"},
+    "LARGE": {"layout": "large", "num_agents": 64, "max_cycles": 400},
 }
 
 
@@ -208,13 +192,16 @@ class DeckSwarmClass(TaskClass):
 
 
 class DeckSwarmTask(Task):
-    """The deck-swarm tasks: ``SMALL`` (paper scale, 4 agents) and ``LARGE`` (64 agents).
+    """The deck-swarm tasks: ``CARRIER`` (the calibrated paper-scale deck, the env's default,
+    4 agents), ``CARRIER_LARGE`` (64 agents), and the open decks ``SMALL`` and ``LARGE``.
 
-    ``DeckSwarmTask.SMALL.get_from_yaml()`` gives the task with its defaults
-    (:data:`TASK_DEFAULTS`); ``get_from_yaml(path)`` reads a YAML file of deck kwargs instead;
-    ``get_task(config={...})`` takes the dict directly.
+    ``DeckSwarmTask.CARRIER.get_from_yaml()`` gives the task with its defaults (the deck defaults
+    with :data:`TASK_OVERRIDES`); ``get_from_yaml(path)`` reads a YAML file of deck kwargs over
+    them; ``get_task(config={...})`` takes the dict directly.
     """
 
+    CARRIER = None
+    CARRIER_LARGE = None
     SMALL = None
     LARGE = None
 
@@ -224,8 +211,8 @@ class DeckSwarmTask(Task):
         return DeckSwarmClass
 
     def default_config(self) -> dict[str, Any]:
-        """This task's default config as a dict of deck kwargs."""
-        return dataclasses.asdict(TASK_DEFAULTS[self.name])
+        """This task's default config as a dict of every deck kwarg."""
+        return DeckConfig.from_kwargs(**TASK_OVERRIDES[self.name]).to_kwargs()
 
     def get_task(self, config: dict[str, Any] | None = None) -> TaskClass:
         """The task with ``config`` (deck kwargs) over this task's defaults."""

@@ -16,7 +16,7 @@ from benchmarl.models import MlpConfig
 from tensordict import TensorDictBase
 from torchrl.data import Categorical
 
-from embodied_envs.deck.config import DeckConfigError
+from embodied_envs.deck.config import DeckConfig, DeckConfigError
 from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv, episode_metrics_at_done
 from embodied_envs.integrations.benchmarl import DeckSwarmClass, DeckSwarmTask
 
@@ -55,14 +55,18 @@ def test_task_specs_are_what_benchmarl_models_consume():
 
 
 def test_task_configs_are_checked(tmp_path):
-    assert DeckSwarmTask.SMALL.get_from_yaml().config["num_agents"] == 4
-    large = DeckSwarmTask.LARGE.get_from_yaml().config
-    assert large["layout"] == "large" and large["num_agents"] == 64
+    carrier = DeckSwarmTask.CARRIER.get_from_yaml().config
+    assert carrier == DeckConfig().to_kwargs()  # the task's defaults are the deck's, not a copy
+    assert carrier["layout"] == "carrier" and carrier["num_agents"] == 4
+    assert DeckSwarmTask.SMALL.get_from_yaml().config["layout"] == "small"
+    for name, layout in (("LARGE", "large"), ("CARRIER_LARGE", "carrier_large")):
+        large = DeckSwarmTask[name].get_from_yaml().config
+        assert large["layout"] == layout and large["num_agents"] == 64
     path = tmp_path / "deck.yaml"
     path.write_text("num_agents: 6\ndisturbance: sway\nr_deliver: 5.0\n")
     cfg = DeckSwarmTask.SMALL.get_from_yaml(str(path)).config
     assert (cfg["num_agents"], cfg["disturbance"], cfg["r_deliver"]) == (6, "sway", 5.0)
-    assert cfg["max_cycles"] == 200  # keys the file leaves out keep the task's defaults
+    assert cfg["max_cycles"] == DeckConfig().max_cycles  # keys the file leaves out keep defaults
     with pytest.raises(DeckConfigError, match="max_cylces.*did you mean 'max_cycles'"):
         DeckSwarmTask.SMALL.get_task(config={"max_cylces": 10})
     with pytest.raises(DeckConfigError, match="disturbance"):
