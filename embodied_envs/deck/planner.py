@@ -40,7 +40,9 @@ does not drive when the cell it would slip into (one row downhill) holds a robot
 a move decided before (``sway_caution`` >= 1), is an obstacle or off the deck (>= 2; a robot with
 at most ``sway_slack`` steps of slack, its pusher's if it is pushed, takes that risk rather than
 miss its deadline), or is the final cell of any other robot (>= 3, checked after PIBT; the robots
-that would follow it are held by the safety filter).
+that would follow it are held by the safety filter). Level 4 also holds a robot that would follow
+one whose slip would be blocked (it would stay, and block its follower too): no agent collision
+from sway left on one-lane maps, at some throughput; the default 3 keeps the throughput.
 
 Why PIBT and not a windowed space-time A* with reservations: replanning every step, PIBT gets
 the pushing of idle robots and the following into vacated cells right without a separate "get
@@ -733,6 +735,18 @@ def _plan_deck(
                 if sc >= 0 and final[sc] >= 0 and final[sc] != i:
                     tgt[i] = cell[i]
                     n_sway[b] += 1
+        if caution >= 4:  # nor follow a robot whose slip would be blocked: it would stay
+            risky = np.zeros(n, np.uint8)
+            for k in range(n):
+                if tgt[k] != cell[k] and tgt[k] != nb[cell[k], down_a]:
+                    sc = nb[cell[k], down_a]
+                    if sc < 0 or dynb[sc] or (occ[sc] >= 0 and occ[sc] != k):
+                        risky[k] = 1
+            for i in range(n):
+                k = occ[tgt[i]]
+                if tgt[i] != cell[i] and k >= 0 and k != i and risky[k]:
+                    tgt[i] = cell[i]
+                    n_sway[b] += 1
     n_filtered[b] += safety_filter(cell, tgt, occ, nb, dynb)
     for i in range(n):
         v = tgt[i]
@@ -901,7 +915,8 @@ class PlannerPolicy:
         preload: idle robots top up to capacity and park near the aircraft.
         sway_caution: 0 ignores sway; 1 keeps robots from driving while the cell they would slip
             into holds a robot or is claimed; 2 also while it is an obstacle or off the deck;
-            3 also while it is any other robot's next cell.
+            3 also while it is any other robot's next cell; 4 also holds a robot that would
+            follow one whose slip would be blocked.
         sway_slack: under ``sway_caution >= 2``, a robot with at most this many steps of slack
             drives even when its slip cell is an obstacle.
 

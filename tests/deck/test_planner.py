@@ -22,9 +22,13 @@ S...#.....T
 """
 
 
+# the request stream the thresholds below were set for (pinned: the config defaults may change)
+REQUESTS = dict(request_rate=0.05, request_window=(30, 60), request_lead=(0, 5))
+
+
 def _episodes(episodes: int, seed: int = 100, **kwargs) -> tuple[dict, PlannerPolicy]:
     """Run planner episodes on one deck; return the per-episode metrics stacked, and the policy."""
-    core = DeckCore(num_envs=1, **kwargs)
+    core = DeckCore(num_envs=1, **{**REQUESTS, **kwargs})
     policy = PlannerPolicy(core, seed=0)
     rows = []
     for ep in range(episodes):
@@ -113,7 +117,7 @@ _READ = ("pos", "load", "dyn", "req_active", "req_rem", "req_open", "req_due", "
 
 @pytest.mark.parametrize("num_envs", [3, 16])  # the serial and the parallel kernel
 def test_batched_decks_act_like_single_decks(num_envs):
-    kwargs = dict(num_agents=6, layout="small", disturbance="obstacles")
+    kwargs = dict(num_agents=6, layout="small", disturbance="obstacles", **REQUESTS)
     batch = DeckCore(num_envs=num_envs, **kwargs)
     batch.reset(seed=11)
     singles = [DeckCore(num_envs=1, **kwargs) for _ in range(num_envs)]
@@ -189,8 +193,11 @@ def test_random_maps_never_collide():
         if free < 2 or not (grid == "T").any():
             continue
         n = int(rng.integers(1, free))
-        core = DeckCore(num_envs=1, num_agents=n, layout="\n".join("".join(r) for r in grid),
-                        max_cycles=60, request_window=(20, 40), disturbance="obstacles")  # fmt: skip
+        text = "\n".join("".join(r) for r in grid)
+        core = DeckCore(
+            num_envs=1, num_agents=n, layout=text, max_cycles=60, request_window=(20, 40),
+            request_lead=(0, 5), disturbance="obstacles",
+        )  # fmt: skip
         policy = PlannerPolicy(core, seed=trial)
         core.reset(seed=trial)
         while not core.truncated[0]:
