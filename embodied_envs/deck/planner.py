@@ -3,16 +3,19 @@
 Every step, for every deck, from scratch (carried over are only fairness and tie-breaking
 counters: time away from the goal, the last request, the parking cell):
 
-1. **Tasks** (earliest deadline first). Requests are taken in order of ``t_due``; each is covered
-   by the robots that can finish it soonest: a loaded robot drives to the service point, an empty
-   (or topping-up) robot goes through the supply point that makes its trip shortest. A request's
-   *need* is its remaining amount minus what the robots already given to it carry or will fetch,
-   so several robots may share one request. A robot is only given a request it can finish inside
-   ``[t_open, t_due]`` by its shortest-path estimate (a lower bound, so nothing feasible is
-   skipped); unloading waits for ``t_open`` (before it, unloading is an execution error). A robot
-   that carries it all beats one that brings part (``PARTIAL``), and a part is only sent when a
-   second trip can bring the rest in time; a robot serves another request first when it lies on
-   the way and the first still makes it (insertion). Loads stop before they would overload.
+1. **Tasks.** Every (robot, request) pair gets its best way to bring the robot's share: a loaded
+   robot drives to the service point, an empty (or topping-up) robot goes through the supply point
+   that makes its trip shortest; ``ready`` is the step of the unload, ``slack = t_due - ready``.
+   Pairs are matched greedily, best ``ready + slack_weight * slack`` first, so a request close to
+   its deadline goes first among those that finish about as soon (a pure deadline order, EDF, is
+   ``slack_weight=None``; on our maps it lost requests when robots are few: it sends robots far
+   to urgent requests while near ones expire). A request's *need* is its remaining amount minus
+   what the robots already given to it carry or will fetch, so several robots may share one
+   request. A robot is only given a request it can finish inside ``[t_open, t_due]`` by its
+   shortest-path estimate (a lower bound, so nothing feasible is skipped); unloading waits for
+   ``t_open`` (before it, unloading is an execution error). A robot that carries it all beats one
+   that brings part (``PARTIAL``), and a part is only sent when a second trip can bring the rest
+   in time. Loads stop before they would overload.
 2. **Idle robots** top up to capacity (``preload``: a loaded robot parked near the aircraft
    answers a new request in a few steps; nearest first, at most ``PRELOAD_CAP`` robots heading
    to a supply point), then park out of the way (:func:`parking_rank`): never on a supply or
@@ -312,11 +315,109 @@ def _swap_pull(i, swap_ag, cidx, q_to, occ_to, cell):
 
 
 @njit(cache=True)
+def _assign_global(
+    now, cell, load_b, prev_task_b, need, req_open_b, req_due_b, fields_b, goal_cells, n_supply,
+    capacity, quantum, heading, lam, mode, task, gsel, slack,
+):  # fmt: skip
+    """Greedy matching of robots to requests by ``ready + lam * slack`` over all pairs at once
+    (``lam = 1`` orders by deadline like EDF, ``lam = 0`` serves whatever finishes first)."""
+    n = cell.shape[0]
+    n_air = need.shape[0]
+    sc = np.full((n_air, n), np.inf)
+    op = np.zeros((n_air, n, 4), np.int64)
+    opt = np.zeros(4, np.int64)
+    ready_of = np.zeros(n, np.int64)
+    left_of = np.zeros(n, np.int64)
+    dropped = np.zeros(n_air, np.uint8)
+    for _rnd in range(2):
+        for k in range(n_air):
+            for i in range(n):
+                sc[k, i] = np.inf
+                if need[k] > 0 and task[i] < 0 and not dropped[k]:
+                    bonus = HYSTERESIS if prev_task_b[i] == k else 0
+                    v = _option(
+                        fields_b, goal_cells, n_supply, cell[i], load_b[i], now, need[k], k,
+                        req_open_b[k], req_due_b[k], capacity, quantum, heading, bonus, opt,
+                    )  # fmt: skip
+                    if v < np.inf:
+                        sc[k, i] = v / 64.0 + lam * (req_due_b[k] - opt[0])
+                        op[k, i, :] = opt
+        while True:
+            best = np.inf
+            bk = -1
+            bi = -1
+            for k in range(n_air):
+                if need[k] <= 0:
+                    continue
+                for i in range(n):
+                    if task[i] < 0 and sc[k, i] < best:
+                        best = sc[k, i]
+                        bk = k
+                        bi = i
+            if bk < 0:
+                break
+            k = bk
+            i = bi
+            task[i] = k
+            slack[i] = req_due_b[k] - op[k, i, 0]
+            ready_of[i] = op[k, i, 0]
+            left_of[i] = op[k, i, 3]
+            need[k] -= op[k, i, 1]
+            if op[k, i, 2] >= 0:
+                mode[i] = FETCH
+                gsel[i] = op[k, i, 2]
+                heading[op[k, i, 2]] += 1
+            else:
+                mode[i] = DELIVER
+                gsel[i] = n_supply + k
+            for j in range(n):  # k's need changed: the others' offers for it too
+                sc[k, j] = np.inf
+                if need[k] > 0 and task[j] < 0:
+                    bonus = HYSTERESIS if prev_task_b[j] == k else 0
+                    v = _option(
+                        fields_b, goal_cells, n_supply, cell[j], load_b[j], now, need[k], k,
+                        req_open_b[k], req_due_b[k], capacity, quantum, heading, bonus, opt,
+                    )  # fmt: skip
+                    if v < np.inf:
+                        sc[k, j] = v / 64.0 + lam * (req_due_b[k] - opt[0])
+                        op[k, j, :] = opt
+        # a request only partly covered, with no second trip in time: free its robots
+        undone = False
+        for k in range(n_air):
+            if need[k] <= 0 or dropped[k]:
+                continue
+            second = False
+            any_robot = False
+            for i in range(n):
+                if task[i] == k:
+                    any_robot = True
+                    if _option(
+                        fields_b, goal_cells, n_supply, goal_cells[n_supply + k], left_of[i],
+                        ready_of[i] + 1, need[k], k, req_open_b[k], req_due_b[k], capacity,
+                        quantum, heading, 0, opt,
+                    ) < np.inf and opt[1] >= need[k]:  # fmt: skip
+                        second = True
+            if any_robot and not second:
+                dropped[k] = 1
+                undone = True
+                for i in range(n):
+                    if task[i] == k:
+                        if mode[i] == FETCH:
+                            heading[gsel[i]] -= 1
+                        task[i] = -1
+                        mode[i] = PARK
+                        gsel[i] = -1
+                        slack[i] = 1 << 20
+        if not undone:
+            break
+
+
+@njit(cache=True)
 def _plan_deck(
     b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
     park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam,
 ):  # fmt: skip
     """Actions of deck ``b`` (the module docstring describes the four stages)."""
     n = pos.shape[1]
@@ -354,7 +455,7 @@ def _plan_deck(
         cell[i] = pos[b, i, 0] * w + pos[b, i, 1]
         occ[cell[i]] = i
 
-    # ---- 2. earliest-deadline-first assignment
+    # ---- 2. requests to robots: greedy matching (_assign_global) or earliest deadline first
     mode = np.zeros(n, np.int64)
     task = np.full(n, -1, np.int64)
     gsel = np.full(n, -1, np.int64)  # index into goal_cells / fields for FETCH, DELIVER, PRELOAD
@@ -368,6 +469,14 @@ def _plan_deck(
     order_k = np.argsort(keys)
     heading = np.zeros(n_supply, np.int64)  # robots sent to each supply point
     fields_b = fields[b]
+    if assign_lam >= 0.0:
+        _assign_global(
+            now, cell, load[b], prev_task[b], need, req_open[b], req_due[b], fields_b, goal_cells,
+            n_supply, capacity, quantum, heading, assign_lam, mode, task, gsel, slack,
+        )  # fmt: skip
+        n_air_edf = 0
+    else:
+        n_air_edf = n_air
     opt = np.zeros(4, np.int64)  # ready, amount, supply (-1: direct), load left
     opt1 = np.zeros(4, np.int64)
     opt2 = np.zeros(4, np.int64)
@@ -376,7 +485,7 @@ def _plan_deck(
     ready_of = np.zeros(n, np.int64)
     left_of = np.zeros(n, np.int64)
     ins_opt = np.zeros(4, np.int64)
-    for kk in range(n_air):
+    for kk in range(n_air_edf):
         k = order_k[kk]
         if need[k] <= 0:
             break  # the rest have keys = inf
@@ -775,7 +884,7 @@ def _plan_batch_parallel(
     pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
     park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam,
 ):  # fmt: skip
     for b in prange(pos.shape[0]):
         _plan_deck(
@@ -783,7 +892,7 @@ def _plan_batch_parallel(
             n_supply, park_rank, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
             caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
             park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
-            out_mode, out_task, class_w,
+            out_mode, out_task, class_w, assign_lam,
         )  # fmt: skip
 
 
@@ -792,7 +901,7 @@ def _plan_batch_serial(
     pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
     park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam,
 ):  # fmt: skip
     for b in range(pos.shape[0]):
         _plan_deck(
@@ -800,7 +909,7 @@ def _plan_batch_serial(
             n_supply, park_rank, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
             caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
             park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
-            out_mode, out_task, class_w,
+            out_mode, out_task, class_w, assign_lam,
         )  # fmt: skip
 
 
@@ -919,6 +1028,10 @@ class PlannerPolicy:
             follow one whose slip would be blocked.
         sway_slack: under ``sway_caution >= 2``, a robot with at most this many steps of slack
             drives even when its slip cell is an obstacle.
+        slack_weight: requests go to robots by a greedy matching over all (robot, request)
+            pairs, best ``ready + slack_weight * slack`` first (0: whatever finishes first, 1:
+            the least slack first); ``None`` takes the requests in deadline order instead (EDF,
+            each to its fastest robot, with insertion of a request on the way).
 
     Call it for the ``(B, N)`` int64 actions of the current state. :attr:`filtered` counts, per
     deck, the moves the safety filter turned into waits (zero without sway, where only the robots
@@ -935,6 +1048,7 @@ class PlannerPolicy:
         preload: bool = True,
         sway_caution: int = 3,
         sway_slack: int = 15,
+        slack_weight: float | None = 0.4,
     ) -> None:
         self.core = core
         self.horizon = int(horizon)
@@ -975,6 +1089,10 @@ class PlannerPolicy:
         self.modes = np.zeros((b, n), np.int64)
         self.tasks = np.full((b, n), -1, np.int64)
         self.sway_slack = int(sway_slack)
+        self.slack_weight = slack_weight
+        if slack_weight is not None and not float(slack_weight) >= 0.0:
+            raise ValueError(f"slack_weight must be >= 0 or None, got {slack_weight!r}")
+        self._lam = -1.0 if slack_weight is None else float(slack_weight)  # < 0: EDF
         cfg = core.cfg
         self._amp = cfg.sway_amplitude_rad  # 0 unless disturbance == "sway", as in the core
         self._omega = 2.0 * np.pi * cfg.sway_frequency_hz
@@ -995,6 +1113,6 @@ class PlannerPolicy:
             self.sway_caution, self.preload, self.horizon, self.seed, self._fields,
             self._fields_valid, self._dyn_prev, self._park_field, self._park_field_goal,
             self._park_goal, self._age, self._prev_task, self._last_t, self._out, self.filtered,
-            self.sway_held, self.sway_slack, self.modes, self.tasks, CLASS_WEIGHT,
+            self.sway_held, self.sway_slack, self.modes, self.tasks, CLASS_WEIGHT, self._lam,
         )  # fmt: skip
         return self._out.copy()

@@ -26,10 +26,12 @@ S...#.....T
 REQUESTS = dict(request_rate=0.05, request_window=(30, 60), request_lead=(0, 5))
 
 
-def _episodes(episodes: int, seed: int = 100, **kwargs) -> tuple[dict, PlannerPolicy]:
+def _episodes(
+    episodes: int, seed: int = 100, policy_kwargs: dict | None = None, **kwargs
+) -> tuple[dict, PlannerPolicy]:
     """Run planner episodes on one deck; return the per-episode metrics stacked, and the policy."""
     core = DeckCore(num_envs=1, **{**REQUESTS, **kwargs})
-    policy = PlannerPolicy(core, seed=0)
+    policy = PlannerPolicy(core, seed=0, **(policy_kwargs or {}))
     rows = []
     for ep in range(episodes):
         core.reset(seed=seed + ep)
@@ -47,8 +49,10 @@ def _assert_clean(m: dict, policy: PlannerPolicy) -> None:
     assert policy.filtered.sum() == 0  # PIBT never hands the filter a conflict
 
 
-def test_small_n4_collision_free_and_successful():
-    m, policy = _episodes(4, num_agents=4, layout="small", max_cycles=120)
+@pytest.mark.parametrize("slack_weight", [0.4, None])  # greedy matching, deadline order
+def test_small_n4_collision_free_and_successful(slack_weight):
+    options = {"slack_weight": slack_weight}
+    m, policy = _episodes(4, num_agents=4, layout="small", max_cycles=120, policy_kwargs=options)
     _assert_clean(m, policy)
     assert m["requests_issued"].sum() >= 20
     assert m["success_rate"].mean() >= 0.97
@@ -207,6 +211,11 @@ def test_random_maps_never_collide():
         assert m["execution_errors"][0] == 0 and m["overloads"][0] == 0, grid
         runs += 1
     assert runs >= 20
+
+
+def test_bad_slack_weight_is_refused():
+    with pytest.raises(ValueError, match="slack_weight"):
+        PlannerPolicy(DeckCore(num_envs=1, num_agents=2, layout="small"), slack_weight=-1)
 
 
 def test_parking_cells_avoid_points_and_passages():
