@@ -7,15 +7,17 @@ seeded 10000 + k, run by :func:`embodied_envs.deck.rollout.run_deck_rollout` (th
 * policies ``random`` (uniform over the valid actions, ``random_valid_actions``), ``heuristic``
   (``HeuristicPolicy``: every robot greedy, no coordination) and ``planner`` (``PlannerPolicy``:
   centralised EDF assignment with PIBT moves);
-* decks ``carrier`` with N = 1..8 and ``carrier_large`` with N = 16, 32, 64;
+* decks ``carrier`` with N = 1..8 and ``carrier_large`` with N = 16, 32, 64 (the calibrated decks),
+  and the open decks ``small`` (N = 1, 2, 4, 8) and ``large`` (N = 16, 32, 64) beside them;
 * disturbances ``none``, ``sway`` and ``obstacles``;
 * the request parameters :data:`REQUEST_KWARGS` (passed explicitly, so a cell does not change when
   the DeckConfig defaults do; docs/deck_calibration.md says how they were chosen).
 
 It writes one JSON per cell, ``<dir>/<policy>_<layout>_N<N>_<disturbance>.json`` (the rollout's
 record: env kwargs, every episode's metrics, the summary; plus the cell and its wall time), and
-``<dir>/table.md``: per cell the mean success rate (%) with its 95 % Student-t interval over the
-episodes, agent collisions (blocked robot-steps) and agent collision events (conflicts) per
+``<dir>/summary.md`` (the success rate of every cell, one row per deck and N) and
+``<dir>/table.md``: the same overview, then per cell the mean success rate (%) with its 95 %
+Student-t interval over the episodes, agent collisions (blocked robot-steps) and agent collision events (conflicts) per
 episode, obstacle collisions, deliveries and requests issued per episode.
 
 Each cell is the same as the command line (here planner, carrier, N = 8, no disturbance)::
@@ -49,7 +51,8 @@ import numpy as np
 
 POLICIES = ("random", "heuristic", "planner")
 #: deck -> swarm sizes
-SIZES = {"carrier": (1, 2, 3, 4, 5, 6, 7, 8), "carrier_large": (16, 32, 64)}
+SIZES = {"carrier": (1, 2, 3, 4, 5, 6, 7, 8), "carrier_large": (16, 32, 64),
+         "small": (1, 2, 4, 8), "large": (16, 32, 64)}  # the open decks: the contrast
 DISTURBANCES = ("none", "sway", "obstacles")
 EPISODES = 20
 SEED = 10_000
@@ -191,9 +194,10 @@ def _order(key: tuple) -> tuple:
     return lay, n, pol, dist, layout, policy, disturbance
 
 
-def reference_table(folder: str | Path) -> str:
+def reference_table(folder: str | Path, summary_only: bool = False) -> str:
     """``table.md`` of the cell JSON files in ``folder``: a success overview, then one full table
-    per disturbance (means per episode; success with its 95 % interval over the episodes)."""
+    per disturbance (means per episode; success with its 95 % interval over the episodes).
+    With ``summary_only``, the overview alone (``summary.md``, what the docs embed)."""
     runs = load_runs(folder)
     keys = sorted(runs, key=_order)
     episodes = sorted({len(r["episodes"]) for r in runs.values()})
@@ -220,6 +224,8 @@ def reference_table(folder: str | Path) -> str:
                 run = runs.get((layout, n, p, d))
                 row.append("" if run is None else _pct(run))
         lines.append("| " + " | ".join(row) + " |")
+    if summary_only:
+        return "\n".join(lines[6:]) + "\n"  # the overview table without the page header
     for d in disturbances:
         lines += ["", f"## Disturbance `{d}`", ""]
         head = ["deck", "N", "policy", "success (%) [95 % CI]", *(label for _, label, _ in COLUMNS)]
@@ -278,8 +284,9 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update(weight[cell_file(c)])
                 bar.write(f"{cell_file(c):48s} success {100 * record['summary']['success_rate']:5.1f} %  "
                           f"({record['wall_seconds']:.0f} s)")  # fmt: skip
-    out = folder / "table.md"
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / "summary.md").write_text(reference_table(folder, summary_only=True))
+    out = folder / "table.md"
     out.write_text(reference_table(folder))
     print(out.read_text())
     return 0
