@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from embodied_algos.cli import main, parse_kv_pairs
@@ -27,7 +28,31 @@ def test_rollout_writes_metrics_and_video(tmp_path):
     assert rc == 0 and video.stat().st_size > 1000
     result = json.loads(out.read_text())
     assert len(result["episodes"]) == 2
-    assert 0.0 <= result["summary"]["success_rate"] <= 1.0
+    # the metrics are those of the heuristic on the episodes seeded 0 and 1, recomputed here
+    from PIL import Image
+
+    from embodied_envs.deck import DeckCore, HeuristicPolicy
+
+    core = DeckCore(num_envs=1, num_agents=2, max_cycles=60)
+    policy = HeuristicPolicy(core, seed=0)
+    for ep, logged in enumerate(result["episodes"]):
+        core.reset(seed=ep)
+        while not core.truncated[0]:
+            core.step(policy())
+        m = core.episode_metrics()
+        for key, value in logged.items():
+            expected = np.asarray(m[key][0]).tolist()
+            assert np.allclose(value, expected, equal_nan=True, rtol=0, atol=1e-9), key
+    delivered = [e["requests_delivered"] for e in result["episodes"]]
+    assert sum(delivered) > 0  # the heuristic does deliver
+    for key, value in result["summary"].items():
+        assert value == pytest.approx(np.nanmean([e[key] for e in result["episodes"]]), nan_ok=True)
+    assert result["summary"]["success_rate"] == pytest.approx(
+        np.mean([e["requests_delivered"] / e["requests_issued"] for e in result["episodes"]])
+    )
+    with Image.open(video) as gif:  # the first episode: its reset frame and one per step
+        h, w = core.layout.shape
+        assert gif.n_frames == 61 and gif.size == (w * 24, h * 24 + 18)
 
 
 def test_heuristic_beats_random():

@@ -81,10 +81,22 @@ def test_observation_shapes_and_state():
     # a fresh episode repeats its first frame through the whole stack
     view = o["observation"]["view"]
     assert all(np.array_equal(view[k], view[-1]) for k in range(4))
+    assert np.array_equal(view, env.core.view[0, 2])
+    assert np.array_equal(o["observation"]["proprio"], env.core.proprio[0, 2])
+    # a step shifts the stack: oldest first, the newest frame last
+    frames = [view]
+    for t in range(3):
+        obs, *_ = env.step({a: 1 + (t % 4) for a in env.agents})
+        frames.append(obs["robot_2"]["observation"]["view"])
+        assert np.array_equal(frames[-1][:-1], frames[-2][1:])
+    assert not np.array_equal(frames[-1][-1], frames[0][-1])  # the robots did move
+    assert np.array_equal(frames[-1][0], frames[0][-1])  # the reset frame is the oldest now
 
 
 def test_episode_metrics_at_the_end():
-    env = DeckSwarmParallelEnv(num_agents=2, max_cycles=30)
+    # requests that cannot close inside 30 steps unless drawn short: no timeouts, no deliveries
+    env = DeckSwarmParallelEnv(num_agents=2, max_cycles=30, request_lead=(0, 5),
+                               request_window=(30, 60))  # fmt: skip
     env.reset(seed=0)
     while env.agents:
         _, _, _, truncs, infos = env.step({a: 0 for a in env.agents})
@@ -97,10 +109,38 @@ def test_episode_metrics_at_the_end():
 
 
 def test_render_rgb_array():
-    env = DeckSwarmParallelEnv(num_agents=2, render_mode="rgb_array")
+    """Cells are 24 px squares in their documented colours, robots discs, an 18 px status strip."""
+    from embodied_envs.deck.render import _agent_colour
+
+    env = DeckSwarmParallelEnv(num_agents=2, layout="small", render_mode="rgb_array")
     env.reset(seed=0)
+    core = env.core
+    core.dyn[0, 0, 8] = 1  # a sudden obstacle on the top row (no robot there: see below)
+    assert not (core.pos[0] == (0, 8)).all(-1).any()
     frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    cell = 24
+    assert frame.dtype == np.uint8 and frame.shape == (8 * cell + 18, 16 * cell, 3)
+
+    def centre(r: int, c: int) -> tuple:
+        return tuple(frame[r * cell + cell // 2, c * cell + cell // 2].tolist())
+
+    assert centre(3, 1) == (235, 150, 40)  # supply point 'S'
+    assert centre(3, 6) == (60, 60, 70)  # island '#'
+    assert centre(1, 5) == (110, 130, 160)  # parked aircraft 'P'
+    assert centre(0, 8) == (200, 50, 50)  # sudden obstacle
+    for i, (r, c) in enumerate(core.pos[0].tolist()):
+        assert centre(r, c) == _agent_colour(i, 2)  # robot disc
+    free = [(r, c) for r in range(8) for c in range(16) if core.layout.kind[r, c] == 0
+            and not (core.pos[0] == (r, c)).all(-1).any() and not core.dyn[0, r, c]]  # fmt: skip
+    r, c = free[0]
+    assert centre(r, c) == (185, 188, 192)  # floor
+    assert tuple(frame[r * cell, c * cell].tolist()) == (165, 168, 172)  # grid line
+    now = int(core.t[0])
+    for k, (r, c) in enumerate(core.layout.target_cells.tolist()):  # service points
+        is_open = core.req_active[0, k] and core.req_open[0, k] <= now <= core.req_due[0, k]
+        corner = tuple(frame[r * cell + cell - 4, c * cell + 3].tolist())
+        assert corner == ((60, 220, 90) if is_open else (80, 150, 90)), k
+    assert tuple(frame[-1, -1].tolist()) == (30, 30, 35)  # status strip
 
 
 def test_bad_kwargs_are_clear_errors():
