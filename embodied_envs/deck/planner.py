@@ -40,9 +40,10 @@ counters: time away from the goal, the last request, the parking cell):
 
 Sway cannot be planned away (a slip is random) but is made cheaper. While the deck rolls, a robot
 does not drive when the cell it would slip into (one row downhill) holds a robot or is claimed by
-a move decided before (``sway_caution`` >= 1), is an obstacle or off the deck (>= 2; a robot with
-at most ``sway_slack`` steps of slack, its pusher's if it is pushed, takes that risk rather than
-miss its deadline), or is the final cell of any other robot (>= 3, checked after PIBT; the robots
+a move decided before (``sway_caution`` >= 1), is an obstacle or off the deck (>= 2, while the
+slip probability exceeds ``sway_peak``; a robot with at most ``sway_slack`` steps of slack, its
+pusher's if it is pushed, takes that risk rather than miss its deadline), or is the final cell of
+any other robot (>= 3, checked after PIBT; the robots
 that would follow it are held by the safety filter). Level 4 also holds a robot that would follow
 one whose slip would be blocked (it would stay, and block its follower too): no agent collision
 from sway left on one-lane maps, at some throughput; the default 3 keeps the throughput.
@@ -417,7 +418,7 @@ def _plan_deck(
     b, pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
     park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam, obst_slip,
 ):  # fmt: skip
     """Actions of deck ``b`` (the module docstring describes the four stages)."""
     n = pos.shape[1]
@@ -721,6 +722,9 @@ def _plan_deck(
     swap_ag = np.full(n, -1, np.int64)
     park_b = park_field[b]
     sway = caution > 0 and p_slip > SLIP_THRESHOLD
+    # a slip into an obstacle costs the slipping robot one blocked step: hold for it while the
+    # roll is above sway_peak
+    hold_obst = caution >= 2 and p_slip > obst_slip
     down_a = 1 if downhill > 0 else 0  # nb slot of the downhill cell (1 = down, 0 = up)
     for oi in range(n):
         root = order[oi]
@@ -746,7 +750,7 @@ def _plan_deck(
                         sc = nb[ci, down_a]
                         if sc >= 0 and (occ[sc] >= 0 or occ_to[sc] >= 0):
                             continue
-                        if caution >= 2 and inh[i] > sway_slack and (sc < 0 or dynb[sc]):
+                        if hold_obst and inh[i] > sway_slack and (sc < 0 or dynb[sc]):
                             continue
                     if mode[i] == PARK:
                         d = park_field[b, i, v]
@@ -884,7 +888,7 @@ def _plan_batch_parallel(
     pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
     park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam, obst_slip,
 ):  # fmt: skip
     for b in prange(pos.shape[0]):
         _plan_deck(
@@ -892,7 +896,7 @@ def _plan_batch_parallel(
             n_supply, park_rank, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
             caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
             park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
-            out_mode, out_task, class_w, assign_lam,
+            out_mode, out_task, class_w, assign_lam, obst_slip,
         )  # fmt: skip
 
 
@@ -901,7 +905,7 @@ def _plan_batch_serial(
     pos, load, dyn, req_active, req_rem, req_open, req_due, t, w, nb, goal_cells, n_supply,
     park_rank, near_target, comp, capacity, quantum, p_slip, downhill, caution, preload, horizon,
     seed, fields, fields_valid, dyn_prev, park_field, park_field_goal, park_goal, age, prev_task,
-    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam,
+    last_t, out, n_filtered, n_sway, sway_slack, out_mode, out_task, class_w, assign_lam, obst_slip,
 ):  # fmt: skip
     for b in range(pos.shape[0]):
         _plan_deck(
@@ -909,7 +913,7 @@ def _plan_batch_serial(
             n_supply, park_rank, near_target, comp, capacity, quantum, p_slip[b], downhill[b],
             caution, preload, horizon, seed, fields, fields_valid, dyn_prev, park_field,
             park_field_goal, park_goal, age, prev_task, last_t, out, n_filtered, n_sway, sway_slack,
-            out_mode, out_task, class_w, assign_lam,
+            out_mode, out_task, class_w, assign_lam, obst_slip,
         )  # fmt: skip
 
 
@@ -1028,6 +1032,11 @@ class PlannerPolicy:
             follow one whose slip would be blocked.
         sway_slack: under ``sway_caution >= 2``, a robot with at most this many steps of slack
             drives even when its slip cell is an obstacle.
+        sway_peak: under ``sway_caution >= 2``, hold for an obstacle in the slip cell only while
+            the slip probability exceeds this (0: whenever the deck rolls). On decks of one-lane
+            passages between parked aircraft (``carrier``) nearly every move has an obstacle
+            downhill and holding for all of them costs deliveries; 0.18 (the top half of the
+            roll) trades some of them back for more slips into obstacles.
         slack_weight: requests go to robots by a greedy matching over all (robot, request)
             pairs, best ``ready + slack_weight * slack`` first (0: whatever finishes first, 1:
             the least slack first); ``None`` takes the requests in deadline order instead (EDF,
@@ -1048,6 +1057,7 @@ class PlannerPolicy:
         preload: bool = True,
         sway_caution: int = 3,
         sway_slack: int = 15,
+        sway_peak: float = 0.0,
         slack_weight: float | None = 0.4,
     ) -> None:
         self.core = core
@@ -1090,6 +1100,9 @@ class PlannerPolicy:
         self.tasks = np.full((b, n), -1, np.int64)
         self.sway_slack = int(sway_slack)
         self.slack_weight = slack_weight
+        self.sway_peak = float(sway_peak)
+        if not 0.0 <= self.sway_peak <= 1.0:
+            raise ValueError(f"sway_peak must be a probability in [0, 1], got {sway_peak!r}")
         if slack_weight is not None and not float(slack_weight) >= 0.0:
             raise ValueError(f"slack_weight must be >= 0 or None, got {slack_weight!r}")
         self._lam = -1.0 if slack_weight is None else float(slack_weight)  # < 0: EDF
@@ -1114,5 +1127,6 @@ class PlannerPolicy:
             self._fields_valid, self._dyn_prev, self._park_field, self._park_field_goal,
             self._park_goal, self._age, self._prev_task, self._last_t, self._out, self.filtered,
             self.sway_held, self.sway_slack, self.modes, self.tasks, CLASS_WEIGHT, self._lam,
+            self.sway_peak,
         )  # fmt: skip
         return self._out.copy()
