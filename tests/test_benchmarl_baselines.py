@@ -25,7 +25,8 @@ from embodied_algos.benchmarl_baselines import (
 from embodied_algos.evaluation import EVAL_METRICS, evaluate_deck
 from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
-ENV_KWARGS = {"num_agents": 2, "max_cycles": 50}
+#: short episodes whose requests fit in them (the default windows need >= 40 steps)
+ENV_KWARGS = {"num_agents": 2, "max_cycles": 50, "request_window": [10, 20], "request_lead": [0, 5]}
 FRAMES = 2_000
 #: 4 iterations of 500 frames (10 decks x 50 steps); small replay memory for QMIX
 TINY = {
@@ -63,7 +64,7 @@ def test_training_writes_the_run_folder(trained):
     assert (cfg["algo"], cfg["seed"], cfg["status"]) == (algo, 0, "done")
     assert cfg["frames"] == FRAMES and cfg["iterations"] == FRAMES // 500
     assert cfg["env_kwargs"] == ENV_KWARGS
-    assert cfg["task_config"]["num_agents"] == 2 and cfg["task_config"]["layout"] == "small"
+    assert cfg["task_config"]["num_agents"] == 2 and cfg["task_config"]["layout"] == "carrier"
     exp = cfg["hyperparams"]["experiment"]
     assert exp["lr"] == 1e-3 and exp["max_n_frames"] == FRAMES  # override and budget resolved
     assert exp["off_policy_memory_size"] == 5_000 and exp["sampling_device"] == "cpu"
