@@ -15,11 +15,11 @@ The algorithms themselves: :mod:`embodied_algos.edpf_bdr` (``EDPFConfig``, ``EDP
 neither torch nor any trainer.
 """
 
-import importlib
 import os
 from importlib import resources
 from pathlib import Path
-from typing import Any
+
+from embodied_algos.lazy import lazy_exports
 
 # see embodied_envs/__init__.py: passive OpenMP waiting, set before torch is imported
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -54,13 +54,4 @@ _EXPORTS = {
 __all__ = ["DECK_ALGOS", "ZOO_CONFIGS", "__version__", *sorted(_EXPORTS)]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(_EXPORTS[name]), name)
-        globals()[name] = value  # later look-ups skip this function
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

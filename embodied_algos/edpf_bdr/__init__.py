@@ -16,8 +16,7 @@ The names load their modules (and torch, TorchRL) on first use, so importing thi
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from embodied_algos.lazy import lazy_exports
 
 #: public name -> the module that defines it
 _EXPORTS = {
@@ -45,13 +44,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-        globals()[name] = value  # later look-ups skip this function
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
