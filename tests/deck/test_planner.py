@@ -226,3 +226,24 @@ def test_parking_cells_avoid_points_and_passages():
         assert not ok[max(r - 1, 0) : r + 2, c].any() and not ok[r, max(c - 1, 0) : c + 2].any()
     assert not ok[2, 2]  # the one-lane cell between the two walls
     assert ok.any()
+
+
+#: A supply point inside the mid-deck crossing (a candidate `carrier` design, not shipped): the
+#: planner's two empty robots shuttle left and right above it from about step 7 and never enter.
+CROSSING_SUPPLY_MAP = """
+PPPP.PPPP.EEE.PPPP.PPP
+..T....T.......T...T..
+.PPPPPPPPPSPPPPPPPPPP.
+..T....T........T...T.
+PPPP.PPPP.##S#.PPPP.PP
+"""
+
+
+@pytest.mark.xfail(strict=True, reason="known planner livelock: PIBT does not guarantee progress "
+                   "when the only way to a supply point crosses another robot's route")  # fmt: skip
+def test_known_livelock_at_a_supply_point_inside_a_crossing():
+    from embodied_envs.deck.rollout import run_deck_rollout
+
+    run = run_deck_rollout({"layout": CROSSING_SUPPLY_MAP, "num_agents": 2}, episodes=1,
+                           policy="planner", seed=10010, progress=False)  # fmt: skip
+    assert run["summary"]["requests_delivered"] > 0
