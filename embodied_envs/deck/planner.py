@@ -61,6 +61,7 @@ import numpy as np
 from numba import njit, prange
 
 from embodied_envs.deck.core import DeckCore
+from embodied_envs.deck.rng import mix64  # stateless: ties break the same way in any batch
 
 UNREACH = 1 << 28
 #: Planner modes of a robot.
@@ -82,23 +83,12 @@ CLASS_WEIGHT = 1e6
 PRELOAD_CAP = 2
 #: Below this slip probability the sway precautions are off.
 SLIP_THRESHOLD = 0.02
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
-
-
-@njit(cache=True, inline="always")
-def _mix(x: np.uint64) -> np.uint64:
-    """SplitMix64 finaliser: a stateless hash, so ties break the same way in any batch."""
-    z = (x ^ (x >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
 
 
 @njit(cache=True, inline="always")
 def _tie(seed: np.uint64, now: int, i: int, a: int) -> float:
     """A pseudo-random number in [0, 1) addressed by (seed, step, agent, slot)."""
-    x = _mix(seed ^ _mix(np.uint64(now) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(i * 8 + a)))
+    x = mix64(seed ^ mix64(np.uint64(now) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(i * 8 + a)))
     return float(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 

@@ -35,8 +35,8 @@ REQUEST_DRAWS = 4
 
 
 @njit(cache=True, inline="always")
-def _mix(z: np.uint64) -> np.uint64:
-    """The SplitMix64 output function (a bijective 64-bit mixer)."""
+def mix64(z: np.uint64) -> np.uint64:
+    """The SplitMix64 output function (a bijective 64-bit mixer; a stateless hash)."""
     z = (z ^ (z >> _S30)) * _MIX1
     z = (z ^ (z >> _S27)) * _MIX2
     return z ^ (z >> _S31)
@@ -45,7 +45,7 @@ def _mix(z: np.uint64) -> np.uint64:
 @njit(cache=True, inline="always")
 def episode_key(root: np.uint64, episode: int) -> np.uint64:
     """The key of the ``episode``-th episode (0-based) of a deck with stream root ``root``."""
-    return _mix(root + _GOLDEN * np.uint64(episode + 1))
+    return mix64(root + _GOLDEN * np.uint64(episode + 1))
 
 
 @njit(cache=True, inline="always")
@@ -56,7 +56,7 @@ def draw_uniform(key: np.uint64, t: int, stream: int, index: int) -> float:
     ``STREAM_*`` constants, ``index < 65536`` the draw within it (an agent, an aircraft field...).
     """
     address = (np.uint64(t + 2) << _S24) | (np.uint64(stream) << _S16) | np.uint64(index)
-    return (_mix(key ^ _mix(address * _GOLDEN)) >> _S11) * _INV_2_53
+    return (mix64(key ^ mix64(address * _GOLDEN)) >> _S11) * _INV_2_53
 
 
 @njit(cache=True, inline="always")
@@ -70,7 +70,7 @@ def next_uniform(states: np.ndarray, b: int) -> float:
     """Advance the sequential stream ``states[b]`` and return a float in [0, 1)."""
     s = states[b] + _GOLDEN
     states[b] = s
-    return (_mix(s) >> _S11) * _INV_2_53
+    return (mix64(s) >> _S11) * _INV_2_53
 
 
 @njit(cache=True, inline="always")
