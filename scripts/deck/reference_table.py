@@ -145,20 +145,6 @@ def source_state() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------- table
-def mean_interval(values: list[float], level: float = 0.95) -> tuple[float, float, float, int]:
-    """Mean and Student-t interval of the mean (NaNs dropped): ``(mean, low, high, n)``."""
-    from scipy import stats
-
-    v = np.asarray(values, dtype=np.float64)
-    v = v[~np.isnan(v)]
-    n = len(v)
-    if n == 0:
-        return math.nan, math.nan, math.nan, 0
-    mean = float(v.mean())
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * v.std(ddof=1) / math.sqrt(n)) if n > 1 else 0.0
-    return mean, mean - half, mean + half, n
-
-
 def _episode_mean(run: dict[str, Any], key: str) -> str:
     vals = [ep[key] for ep in run["episodes"] if key in ep]
     if len(vals) < len(run["episodes"]):
@@ -167,11 +153,13 @@ def _episode_mean(run: dict[str, Any], key: str) -> str:
 
 
 def _success(run: dict[str, Any]) -> tuple[str, float]:
-    mean, low, high, n = mean_interval([ep["success_rate"] for ep in run["episodes"]])
-    if n == 0:
+    from embodied_algos.evaluation import confidence_interval  # the evaluation's own t interval
+
+    ci = confidence_interval(np.array([ep["success_rate"] for ep in run["episodes"]]), low=0.0,
+                             high=1.0)  # fmt: skip
+    if ci["n"] == 0:
         return "n/a", math.nan
-    low, high = max(low, 0.0), min(high, 1.0)
-    return f"{100 * mean:.1f} [{100 * low:.1f}, {100 * high:.1f}]", mean
+    return f"{100 * ci['mean']:.1f} [{100 * ci['ci95_low']:.1f}, {100 * ci['ci95_high']:.1f}]", ci["mean"]
 
 
 def load_runs(folder: str | Path) -> dict[tuple, dict[str, Any]]:
