@@ -1,6 +1,6 @@
 """EDPF-BDR learning benchmark: how far does training get within a wall-clock budget?
 
-Default: N = 4 robots, ``small`` deck, no disturbance, D_target = 2 (the paper reports 95.0 %
+Default: N = 4 robots, the calibrated ``carrier`` deck (``--layout small`` for the small one), no disturbance, D_target = 2 (the paper reports 95.0 %
 success), 60 minutes of training on this machine. Every ``--eval-every`` seconds the current
 policy is evaluated on 20 fresh episodes (sampling π_final, the executed policy) through the same
 ``evaluate_deck`` as ``embodied eval``; the run stops early once the success rate reaches the
@@ -37,8 +37,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--agents", type=int, default=4)
+    parser.add_argument("--layout", default="carrier", help="deck map (carrier, small, carrier_large, large)")
     parser.add_argument("--d-target", type=float, default=2.0)
     parser.add_argument("--target", type=float, default=0.95)
+    parser.add_argument("--full-budget", action="store_true",
+                        help="keep training for the whole budget after the target is reached (for the curve)")
     parser.add_argument("--eval-every", type=float, default=300.0, help="seconds between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
@@ -52,7 +55,7 @@ def main() -> None:
 
     params = {"D_target": args.d_target, "torch_threads": args.torch_threads,
               **parse_kv_pairs(args.hyperparams, flag="-params")}  # fmt: skip
-    cfg = build_config(ZOO, DECK_ENV_ID, params, {"num_agents": args.agents, "layout": "small", **parse_kv_pairs(args.env_kwargs, flag="--env-kwargs")}, 10**9)
+    cfg = build_config(ZOO, DECK_ENV_ID, params, {"num_agents": args.agents, "layout": args.layout, **parse_kv_pairs(args.env_kwargs, flag="--env-kwargs")}, 10**9)
     trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=args.log_dir, progress=False)
     env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
     chunk = cfg.num_envs * cfg.rollout_len
@@ -96,7 +99,7 @@ def main() -> None:
             "reached_target": reached, "curve": curve,
         }  # fmt: skip
         write_json(result, args.out)
-        if reached is not None or elapsed >= budget:
+        if (reached is not None and not args.full_budget) or elapsed >= budget:
             break
     print(f"wrote {args.out}; target reached: {reached}")
 

@@ -26,10 +26,10 @@ from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from embodied_algos.edpf_bdr.config import ConfigError, EDPFConfig
 from embodied_algos.edpf_bdr.diversity import DiversityRegulator, pairwise_exact_w2
-from embodied_algos.edpf_bdr.fusion import fuse, log_prob
+from embodied_algos.edpf_bdr.fusion import entropy, fuse, log_prob, masked_probs
 from embodied_algos.edpf_bdr.loss import EDPFLoss
 from embodied_algos.edpf_bdr.networks import CentralCritic, IndividualPolicies, SharedActor
-from embodied_envs.deck.core import NUM_ACTIONS
+from embodied_envs.deck.core import NUM_ACTIONS, SIGNAL, WAIT
 from embodied_envs.deck.observations import NUM_CHANNELS, NUM_PROPRIO
 from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
@@ -55,6 +55,19 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if missing:
         raise CheckpointError(f"{path} is not an EDPF-BDR checkpoint (missing {', '.join(map(repr, missing))})")
     return ckpt
+
+
+def explained_variance(value: torch.Tensor, target: torch.Tensor) -> float:
+    """``1 − Var(target − value) / Var(target)`` (SB3's definition): 1 is a perfect critic, 0 no
+    better than a constant, negative worse; NaN when the targets do not vary."""
+    var = float(target.var())
+    return math.nan if var == 0.0 else 1.0 - float((target - value).var()) / var
+
+
+def idle_share(probs: torch.Tensor) -> float:
+    """Share of states whose most likely action is wait or signal (neither moves nor transfers)."""
+    best = probs.argmax(-1)
+    return float(((best == WAIT) | (best == SIGNAL)).float().mean())
 
 
 def finished_episode_means(batch: TensorDict) -> dict[str, float]:
@@ -186,8 +199,11 @@ class EDPFTrainer:
         return batch
 
     @torch.no_grad()
-    def advantages(self, batch: TensorDict) -> None:
+    def advantages(self, batch: TensorDict) -> dict[str, float]:
         """Team GAE on V_shared(s) and per-agent GAE on V_indep, written into ``batch``.
+
+        Returns the explained variance of each critic on this rollout (the values it predicted
+        while collecting against the GAE returns), the diagnostic SB3 logs.
 
         V_indep(o_t) comes from the rollout; the value of the next observation is the next step's
         value, except where an episode ended or the rollout stops: only those next observations
@@ -216,6 +232,10 @@ class EDPFTrainer:
         else:  # per-agent rewards, per-agent centralised values
             batch["adv_shared"], batch["ret_shared"] = self._per_agent_gae(batch, v_team, v_team_next)
         batch["adv_ind"], batch["ret_ind"] = self._per_agent_gae(batch, v_ind, v_ind_next)
+        return {
+            "explained_variance_shared": explained_variance(v_team, batch["ret_shared"]),
+            "explained_variance_indep": explained_variance(v_ind, batch["ret_ind"]),
+        }
 
     def _per_agent_gae(self, batch: TensorDict, value: torch.Tensor, next_value: torch.Tensor):
         """GAE of each agent's own reward; values ``(B, T, N)`` -> advantages, returns ``(B, T, N)``."""
@@ -274,8 +294,16 @@ class EDPFTrainer:
             # sample-based KL(old || new) estimator (Schulman's k3), non-negative
             ratio = torch.exp(new_logp - probe["old_logp"])
             kl = ((ratio - 1) - torch.log(ratio)).mean()
+            # per-network diagnostics of the updated policies: is a branch still near-random, or
+            # has it collapsed onto doing nothing?
+            per_net = {"shared": masked_probs(s, probe["mask"]), "indep": masked_probs(i_logits, probe["mask"]),
+                       "final": new_p}  # fmt: skip
         out = {k: float(np.mean(v)) for k, v in logs.items()}
         out["kl_final"] = float(kl)
+        out["entropy_final"] = float(entropy(per_net["final"]).mean())
+        for name, p in per_net.items():
+            out[f"idle_share_{name}"] = idle_share(p)
+        out["d_exact_w2"] = math.nan  # a transport LP per pair: every 10th iteration only
         if self.cfg.w2 == "exact" or self.iteration % 10 == 0:
             out["d_exact_w2"] = pairwise_exact_w2(
                 self.agent.indep.evaluate_all_on(probe["view"][:16, 0], probe["proprio"][:16, 0])
@@ -296,7 +324,7 @@ class EDPFTrainer:
         while self.frames < total:
             lam_used = self.lam
             batch = self.collect()
-            self.advantages(batch)
+            critics = self.advantages(batch)
             losses = self.update(batch)
             self.iteration += 1
             last = {
@@ -307,6 +335,7 @@ class EDPFTrainer:
                 "D_current": self.regulator.d_current,
                 "lambda": lam_used,
                 **losses,
+                **critics,
             }
             self._log(last)
             bar.update(self.env.num_envs * self.cfg.rollout_len)
@@ -321,6 +350,8 @@ class EDPFTrainer:
         path = self.log_dir / "progress.csv"
         new = not path.exists()
         with path.open("a", newline="") as f:
+            # every row has the same keys, in the same order (the header's): a row missing one
+            # would shift the columns after it
             writer = csv.DictWriter(f, fieldnames=list(row))
             if new:
                 writer.writeheader()

@@ -257,6 +257,95 @@ def test_each_loss_moves_only_its_own_parameters():
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in indep.parameters())
 
 
+def _reference_logit_w2(logits: torch.Tensor) -> torch.Tensor:
+    """Mean over observations and agent pairs i < j of ||centred z_i − centred z_j||, by loops."""
+    m, n, _ = logits.shape
+    dists = []
+    for o in range(m):
+        for i in range(n):
+            for j in range(i + 1, n):
+                zi, zj = logits[o, i] - logits[o, i].mean(), logits[o, j] - logits[o, j].mean()
+                dists.append(torch.sqrt(((zi - zj) ** 2).sum()))
+    return torch.stack(dists).mean()
+
+
+def test_individual_loss_matches_a_reference_computation():
+    """L_indep as a whole: policy, value, validity, entropy (with its sign) and β_d·L_d."""
+    from tensordict import TensorDict
+
+    torch.manual_seed(4)
+    m, n = 5, 3
+    cfg = EDPFConfig(beta_p=0.7, beta_v=0.4, beta_i=0.2, beta_e=0.05, beta_d=0.3, D_target=2.0,
+                     diversity_batch=m * n)  # every observation is pooled, so D_batch is deterministic
+    shared, critic, indep = SharedActor(VIEW, 16, 8), CentralCritic(20), IndividualPolicies(n, VIEW, 16, 8)
+    reg = DiversityRegulator(2.0, tau=0.25)
+    reg.update(1.0)
+    b = _batch(m, n)
+    out = EDPFLoss(shared, critic, indep, reg, cfg)(TensorDict(b, batch_size=[m]))
+
+    s_logits = shared(b["view"], b["proprio"]).detach()
+    i_logits, v_ind = indep(b["view"], b["proprio"])
+    lam, mask, a = 1.5, b["mask"], b["action"]
+    p_final = (masked_probs(s_logits, mask) + lam * masked_probs(i_logits, mask)) / (1 + lam)
+    ratio = torch.exp(torch.log(p_final.gather(-1, a.unsqueeze(-1)).squeeze(-1)) - b["old_logp"])
+    adv = b["adv_ind"]
+    ref_pi = -torch.min(ratio * adv, torch.clamp(ratio, 0.8, 1.2) * adv).mean()
+    ref_v = ((v_ind - b["ret_ind"]) ** 2).mean()
+    ref_valid = (torch.softmax(i_logits, -1) * ~mask).sum(-1).mean()
+    p_ind = torch.softmax(i_logits.masked_fill(~mask, float("-inf")), -1)
+    ref_h = -(p_ind * torch.log(p_ind.clamp_min(1e-8))).sum(-1).mean()
+    # D_batch: every agent's network on every observation of the minibatch (all agents' views)
+    pool_v, pool_p = b["view"].reshape(m * n, *VIEW), b["proprio"].reshape(m * n, 16)
+    # (M*N, N, A): column k is agent k's network on every pooled observation
+    all_logits, _ = indep(pool_v.unsqueeze(1).expand(-1, n, *VIEW), pool_p.unsqueeze(1).expand(-1, n, 16))
+    ref_d = _reference_logit_w2(all_logits)
+    assert out["d_batch"].item() == pytest.approx(ref_d.item(), rel=1e-5)
+    ref_ld = (0.75 * 1.0 + 0.25 * ref_d - 2.0) ** 2
+    ref_indep = 0.7 * ref_pi + 0.4 * ref_v + 0.2 * ref_valid - 0.05 * ref_h + 0.3 * ref_ld
+    assert out["entropy_indep"].item() == pytest.approx(ref_h.item(), rel=1e-5)
+    assert out["loss_indep"].item() == pytest.approx(ref_indep.item(), rel=1e-5)
+
+
+def _diversity_only_loss(beta_d: float, m: int = 4, n: int = 3):
+    from tensordict import TensorDict
+
+    cfg = EDPFConfig(beta_p=0.0, beta_v=0.0, beta_i=0.0, beta_e=0.0, beta_d=beta_d, D_target=2.0,
+                     diversity_batch=m * n)  # fmt: skip
+    torch.manual_seed(5)
+    shared, critic, indep = SharedActor(VIEW, 16, 8), CentralCritic(20), IndividualPolicies(n, VIEW, 16, 8)
+    reg = DiversityRegulator(2.0, tau=0.25)
+    return EDPFLoss(shared, critic, indep, reg, cfg), TensorDict(_batch(m, n), batch_size=[m]), reg
+
+
+def test_the_diversity_loss_reaches_the_individual_networks():
+    loss, batch, _ = _diversity_only_loss(beta_d=1.0)
+    loss(batch)["loss_indep"].backward()
+    grads = [p.grad.abs().sum().item() for p in loss.indep.parameters() if p.grad is not None]
+    assert grads and sum(grads) > 0.0
+    loss0, batch0, _ = _diversity_only_loss(beta_d=0.0)
+    loss0(batch0)["loss_indep"].backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in loss0.indep.parameters())
+
+
+def test_d_current_approaches_d_target_faster_with_the_diversity_loss():
+    def gap_after(beta_d: float, steps: int = 60) -> float:
+        loss, batch, reg = _diversity_only_loss(beta_d)
+        opt = torch.optim.Adam(loss.indep.parameters(), lr=1e-2)
+        for _ in range(steps):
+            out = loss(batch)
+            opt.zero_grad()
+            (out["loss_indep"] + 1e-3 * out["loss_v_indep"]).backward()  # keep a gradient at β_d = 0
+            opt.step()
+            reg.update(float(out["d_batch"]))
+        return abs(reg.d_current - 2.0)
+
+    start = abs(_diversity_only_loss(1.0)[0].diversity_batch(*[_batch(4, 3)[k] for k in ("view", "proprio")]).item()
+                - 2.0)  # fmt: skip
+    with_ld, without = gap_after(1.0), gap_after(0.0)
+    assert with_ld < 0.5 * without, (with_ld, without)
+    assert with_ld < 0.5 * start, (with_ld, start)
+
+
 def test_clipped_loss_clips():
     adv = torch.ones(3)
     old = torch.zeros(3)

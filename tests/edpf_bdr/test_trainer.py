@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import pytest
 import torch
@@ -70,6 +71,21 @@ def test_target_mode_tracks_diversity_and_kl_stays_bounded(tmp_path):
     assert lam[0] == 10.0  # capped at lambda_max while D_current ~ 0
     d = [float(r["D_current"]) for r in rows]
     assert d[-1] > d[0]  # the diversity loss pushes the individual policies apart
+
+
+def test_per_network_diagnostics_are_logged_every_iteration(tmp_path):
+    tr = _tiny(tmp_path, "diag")
+    tr.train(3 * 32)
+    rows = _rows(tmp_path / "diag")
+    assert len(rows) == 3
+    for r in rows:
+        for net in ("shared", "indep", "final"):
+            assert 0.0 < float(r[f"entropy_{net}"]) <= math.log(8) + 1e-6, net  # 8 actions
+            assert 0.0 <= float(r[f"idle_share_{net}"]) <= 1.0, net
+        for critic in ("shared", "indep"):
+            assert float(r[f"explained_variance_{critic}"]) <= 1.0, critic
+    # the columns stay aligned: d_exact_w2 is computed on iteration 0 only, NaN on the others
+    assert float(rows[0]["d_exact_w2"]) >= 0.0 and math.isnan(float(rows[1]["d_exact_w2"]))
 
 
 def test_cli_train_eval_export(tmp_path, capsys):
