@@ -2,7 +2,7 @@
 # the largest run this 2-core CPU machine affords in one session, beside the planner alone on the
 # same pixel env and episodes. 3,000 steps = the 2,500 random-action learning_starts of the
 # paper's configuration (zoo_configs/residual_sac.yml) + 500 updates (~0.14-0.2 updates/s here,
-# docs/insertion.md#pixel-mode), ~1 hour of one core. The paper trains 1.25 M steps.
+# docs/residual_sac.md#training-speed), ~1 hour of one core. The paper trains 1.25 M steps.
 #   embodied sweep --conf-file experiments/insertion_pixel.yml --max-concurrent 1
 #   embodied report results/insertion_pixel
 name: insertion_pixel

@@ -11,7 +11,7 @@
 # Pixel ids (stereo 2 x 8 x 84 x 84, force/torque 6 x 8, joints 7 x 8): the paper's settings --
 # batch 128, Adam, 500 epochs x 2,500 steps = 1.25 M env steps, beta 0 in free space / 0.7 in contact.
 # State ids (*State-v0: the privileged pose replaces the cameras): a configuration that trains in CPU
-# minutes on 2 cores (docs/insertion.md, "Residual SAC").
+# minutes on 2 cores (docs/results_insertion.md, "Learning over training time").
 #
 # Names usable inside string values (evaluated by rl_zoo3): FrameStackReplayBuffer, MultimodalExtractor.
 
