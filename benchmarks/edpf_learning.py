@@ -1,107 +1,152 @@
-"""EDPF-BDR learning benchmark: how far does training get within a wall-clock budget?
+"""Deck learning benchmark: success over training wall-clock and frames, EDPF-BDR or a BenchMARL baseline.
 
-Default: N = 4 robots, the calibrated ``carrier`` deck (``--layout small`` for the small one), no disturbance, D_target = 2 (the paper reports 95.0 %
-success), 60 minutes of training on this machine. Every ``--eval-every`` seconds the current
-policy is evaluated on 20 fresh episodes (sampling π_final, the executed policy) through the same
-``evaluate_deck`` as ``embodied eval``; the run stops early once the success rate reaches the
-target.
+Default: EDPF-BDR, N = 4 robots, the calibrated ``carrier`` deck, no disturbance, D_target = 2
+(the paper reports 95.0 % success), at most 60 training minutes or ``--frames`` frames, whichever
+comes first, on one core (``torch.set_num_threads(1)``). ``--algo mappo|qmix|ippo`` trains
+BenchMARL's algorithm (:mod:`embodied_algos.benchmarl_baselines`, unmodified) on the same task,
+frames and machine. Every ``--eval-every`` training seconds the current policy is evaluated on
+``--eval-episodes`` fresh episodes, sampled and greedy, through the same ``evaluate_deck`` as
+``embodied eval`` (:class:`~embodied_algos.learning_curve.LearningCurve`); evaluation time is not
+counted as training time. The JSON holds the curve, time-to-90 % / 95 % and the final success.
 
 Usage::
 
-    python benchmarks/edpf_learning.py [--minutes 60] [--agents 4] [--d-target 2.0]
-        [--target 0.95] [--out benchmarks/results/edpf_learning.json]
-
-Writes JSON with the curve (frames, minutes, success, reward, collisions, D_current, λ).
+    python benchmarks/edpf_learning.py [--algo edpf_bdr] [--layout carrier] [--minutes 60]
+        [--frames 2000000] [--agents 4] [--seed 0] [--out benchmarks/results/edpf_learning.json]
+    python benchmarks/edpf_learning.py --summary benchmarks/results/deck_learning/*.json
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import sys
-import time
 from pathlib import Path
 
+import numpy as np
 from results_io import write_json
 
 import embodied_algos  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
 from embodied_algos.cli import parse_kv_pairs
 from embodied_algos.edpf_bdr.config import build_config
 from embodied_algos.edpf_bdr.trainer import GROUP, EDPFTrainer
-from embodied_algos.evaluation import evaluate_deck
+from embodied_algos.learning_curve import BenchMARLCurveCallback, LearningCurve
 from embodied_envs.registration import DECK_ENV_ID
 
 ZOO = Path(__file__).resolve().parents[1] / "zoo_configs" / "edpf_bdr.yml"
+ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
+
+
+def run_edpf(args, env_kwargs: dict, params: dict) -> dict:
+    cfg = build_config(ZOO, DECK_ENV_ID, params, env_kwargs, args.frames)
+    trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=args.log_dir, progress=False)
+    eval_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
+    curve = LearningCurve(eval_kwargs, args.minutes * 60, args.eval_every, args.eval_episodes, label=args.algo,
+                          verbose=True)  # fmt: skip
+    chunk = cfg.num_envs * cfg.rollout_len
+    curve.start()
+    while trainer.frames < args.frames:
+        last = trainer.train(trainer.frames + chunk)
+        agent, lam = trainer.agent, trainer.lam
+
+        def policies(mode, agent=agent, lam=lam):
+            def policy(td):
+                o = td[GROUP]
+                return agent.act(o["observation", "view"], o["observation", "proprio"], o["action_mask"], lam,
+                                 greedy=mode == "greedy")[0]  # fmt: skip
+
+            return policy
+
+        extra = {k: last.get(k) for k in ("success_rate", "D_current", "lambda", "entropy_shared", "entropy_indep",
+                                          "explained_variance_shared", "explained_variance_indep")}  # fmt: skip
+        curve.step(trainer.frames, policies, {"train": extra})
+        if curve.spent:
+            break
+    if not curve.points or curve.points[-1]["frames"] != trainer.frames:  # always end on a point
+        curve.step(trainer.frames, policies, force=True)
+    return {"eval_env_kwargs": eval_kwargs, "config": dataclasses.asdict(cfg), **curve.summary()}
+
+
+def run_baseline(args, env_kwargs: dict, params: dict) -> dict:
+    from embodied_algos.benchmarl_baselines import read_run_config, train_baseline
+    from embodied_envs.integrations.benchmarl import DeckSwarmTask
+
+    eval_kwargs = dict(DeckSwarmTask.CARRIER.get_task(config=dict(env_kwargs)).config)
+    curve = LearningCurve(eval_kwargs, args.minutes * 60, args.eval_every, args.eval_episodes, label=args.algo,
+                          verbose=True)  # fmt: skip
+    callback = BenchMARLCurveCallback(curve, args.algo)
+    run = train_baseline(args.algo, env_kwargs, args.frames, args.seed, args.log_dir, params, progress=False,
+                         callbacks=[callback])  # fmt: skip
+    cfg = read_run_config(run)
+    return {"eval_env_kwargs": eval_kwargs, "status": cfg["status"], "hyperparams": cfg["hyperparams"],
+            **callback.curve.summary()}  # fmt: skip
+
+
+def summary(paths: list[str]) -> None:
+    """A markdown table over result files: final success and time-to-90/95 % (mean over seeds)."""
+    rows: dict[tuple, list[dict]] = {}
+    for path in paths:
+        r = json.loads(Path(path).read_text())
+        rows.setdefault((r["algo"], r["env_kwargs"].get("layout"), r["env_kwargs"].get("num_agents")), []).append(r)
+    print("| algo | deck | N | seeds | final success (sampled) | final (greedy) | min to 90 % | min to 95 % | frames |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (algo, layout, n), rs in sorted(rows.items()):
+        fin = [r["sampled"]["final_success"]["mean"] for r in rs]
+        fin_g = [r["greedy"]["final_success"]["mean"] for r in rs]
+
+        def tt(key, rs=rs):
+            t = [r["sampled"][key]["minutes"] if r["sampled"][key] else None for r in rs]
+            reached = [x for x in t if x is not None]
+            return f"{np.mean(reached):.1f} ({len(reached)}/{len(t)})" if reached else f"- (0/{len(t)})"
+
+        frames = int(np.mean([r["curve"][-1]["frames"] for r in rs]))
+        print(f"| {algo} | {layout} | {n} | {len(rs)} | {np.mean(fin):.3f} | {np.mean(fin_g):.3f} | {tt('time_to_90')} "
+              f"| {tt('time_to_95')} | {frames:,} |")  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--minutes", type=float, default=60.0)
+    parser.add_argument("--algo", choices=ALGOS, default="edpf_bdr")
+    parser.add_argument("--minutes", type=float, default=60.0, help="training wall-clock budget")
+    parser.add_argument("--frames", type=int, default=2_000_000, help="frame budget (deck-steps)")
     parser.add_argument("--agents", type=int, default=4)
     parser.add_argument("--layout", default="carrier", help="deck map (carrier, small, carrier_large, large)")
-    parser.add_argument("--d-target", type=float, default=2.0)
-    parser.add_argument("--target", type=float, default=0.95)
-    parser.add_argument("--full-budget", action="store_true",
-                        help="keep training for the whole budget after the target is reached (for the curve)")
-    parser.add_argument("--eval-every", type=float, default=300.0, help="seconds between evaluations")
+    parser.add_argument("--d-target", type=float, default=2.0, help="EDPF-BDR's D_target")
+    parser.add_argument("--eval-every", type=float, default=180.0, help="training seconds between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--torch-threads", type=int, default=None)
-    parser.add_argument("--log-dir", default="logs/benchmarks/edpf_learning")
-    parser.add_argument("--out", default="benchmarks/results/edpf_learning.json")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1: one core)")
+    parser.add_argument("--log-dir", default=None, help="run folder (default logs/benchmarks/<algo>_<layout>_s<seed>)")
+    parser.add_argument("--out", default=None,
+                        help="JSON (default benchmarks/results/deck_learning/<algo>_<layout>_n<N>_s<seed>.json)")
     parser.add_argument("-params", "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE",
                         help="extra deck kwargs, e.g. shaping:5.0")
+    parser.add_argument("--summary", nargs="+", metavar="JSON", help="print a table over result files and exit")
     args = parser.parse_args()
+    if args.summary:
+        summary(args.summary)
+        return
+    import torch
 
-    params = {"D_target": args.d_target, "torch_threads": args.torch_threads,
-              **parse_kv_pairs(args.hyperparams, flag="-params")}  # fmt: skip
-    cfg = build_config(ZOO, DECK_ENV_ID, params, {"num_agents": args.agents, "layout": args.layout, **parse_kv_pairs(args.env_kwargs, flag="--env-kwargs")}, 10**9)
-    trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=args.log_dir, progress=False)
-    env_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
-    chunk = cfg.num_envs * cfg.rollout_len
-    curve, t0, next_eval = [], time.perf_counter(), args.eval_every
-    budget = args.minutes * 60.0
-    reached = None
-    while True:
-        last = trainer.train(trainer.frames + chunk)
-        elapsed = time.perf_counter() - t0
-        if elapsed < next_eval and elapsed < budget:
-            continue
-        next_eval += args.eval_every
-        agent, lam = trainer.agent, trainer.lam
-
-        def policy(td, agent=agent, lam=lam):
-            o = td[GROUP]
-            return agent.act(o["observation", "view"], o["observation", "proprio"], o["action_mask"], lam)[0]
-
-        ev = evaluate_deck(policy, env_kwargs, n_episodes=args.eval_episodes, seed=10_000 + len(curve))
-        point = {
-            "frames": trainer.frames,
-            "minutes": elapsed / 60.0,
-            "success_rate": ev["metrics"]["success_rate"],
-            "cumulative_reward_mean": ev["metrics"]["cumulative_reward_mean"],
-            "collisions": ev["metrics"]["collisions"],
-            "train_success_rate": last.get("success_rate"),
-            "D_current": last.get("D_current"),
-            "lambda": last.get("lambda"),
-        }
-        curve.append(point)
-        s = point["success_rate"]
-        print(f"{point['minutes']:6.1f} min {trainer.frames:>9,d} frames  success {s['mean']:.3f} "
-              f"[{s['ci95_low']:.3f}, {s['ci95_high']:.3f}]  D {point['D_current']:.2f}  λ {point['lambda']:.2f}",
-              flush=True)  # fmt: skip
-        if reached is None and s["mean"] >= args.target:
-            reached = {"frames": trainer.frames, "minutes": point["minutes"]}
-        result = {
-            "env_id": DECK_ENV_ID, "env_kwargs": env_kwargs, "D_target": args.d_target, "seed": args.seed,
-            "hyperparams": params, "command": "python benchmarks/edpf_learning.py " + " ".join(sys.argv[1:]),
-            "budget_minutes": args.minutes, "target_success": args.target, "paper_success": 0.95,
-            "reached_target": reached, "curve": curve,
-        }  # fmt: skip
-        write_json(result, args.out)
-        if (reached is not None and not args.full_budget) or elapsed >= budget:
-            break
-    print(f"wrote {args.out}; target reached: {reached}")
+    torch.set_num_threads(args.threads)
+    name = f"{args.algo}_{args.layout}_n{args.agents}_s{args.seed}"
+    args.log_dir = args.log_dir or f"logs/benchmarks/{name}"
+    args.out = args.out or f"benchmarks/results/deck_learning/{name}.json"
+    env_kwargs = {"num_agents": args.agents, "layout": args.layout,
+                  **parse_kv_pairs(args.env_kwargs, flag="--env-kwargs")}  # fmt: skip
+    params = parse_kv_pairs(args.hyperparams, flag="-params")
+    if args.algo == "edpf_bdr":
+        params = {"D_target": args.d_target, "torch_threads": args.threads, **params}
+        body = run_edpf(args, env_kwargs, params)
+    else:
+        body = run_baseline(args, env_kwargs, params)
+    result = {"algo": args.algo, "env_id": DECK_ENV_ID, "env_kwargs": env_kwargs, "seed": args.seed,
+              "hyperparams": params, "frame_budget": args.frames, "threads": args.threads,
+              "command": "python benchmarks/edpf_learning.py " + " ".join(sys.argv[1:]),
+              "target_success": 0.95, "paper_success": 0.95, **body}  # fmt: skip
+    write_json(result, args.out)
 
 
 if __name__ == "__main__":

@@ -74,6 +74,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from embodied_algos.edpf_bdr.config import EDPFConfig
+from embodied_algos.learning_curve import BudgetSpent
 from embodied_envs.deck.torchrl_env import GROUP
 from embodied_envs.integrations.benchmarl import DeckSwarmTask
 from embodied_envs.typechecks import is_int, is_number
@@ -368,11 +369,16 @@ def train_baseline(
         "status": "running",
     }
     _write_config(log_dir, record)
+    status = "done"
     with _benchmarl_tqdm(progress):
-        experiment.run()
+        try:
+            experiment.run()
+        except BudgetSpent as stop:  # a LearningCurve callback ended the run on its wall-clock budget
+            print(f"(BenchMARL's 'failed' above is the wall-clock budget ending the run: {stop})")
+            status = "budget_spent"
     checkpoints = sorted((folder / "checkpoints").glob("checkpoint_*.pt"), key=_ckpt_frames)
     record.update(
-        status="done",
+        status=status,
         frames=int(experiment.total_frames),
         iterations=int(experiment.n_iters_performed),
         train_time_s=time.perf_counter() - t0,
