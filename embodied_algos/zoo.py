@@ -237,11 +237,24 @@ def zoo_train_argv(argv: Sequence[str]) -> list[str]:
         conf = str(ZOO_CONFIGS / f"{algo}.yml")
         argv += ["--conf-file", conf]
     optimizing = "-optimize" in argv or "--optimize-hyperparameters" in argv
-    if not optimizing:
-        check_zoo_config(conf, algo, env_id, _hyperparam_overrides(argv))
-    else:
-        check_zoo_config(conf, algo, env_id)
+    check_train_config(conf, algo, env_id, _hyperparam_overrides(argv), optimizing)
     return argv
+
+
+def check_train_config(conf_file: str | Path, algo: str, env_id: str, hyperparams: dict[str, Any] | None,
+                       optimizing: bool) -> dict[str, Any]:  # fmt: skip
+    """:func:`check_zoo_config` for a training run (``-params`` are checked unless ``optimizing``:
+    the sampler then sets the tuned keys); with ``-optimize``, a ResidualSAC whose beta would
+    ignore the sampled ``beta_contact`` is an error too. Returns the YAML section."""
+    section = check_zoo_config(conf_file, algo, env_id, None if optimizing else hyperparams)
+    if optimizing and algo == "residual_sac":
+        from embodied_algos.residual_sac.blending import ignored_beta_settings
+
+        beta = {**section, **(hyperparams or {})}.get("beta")
+        if ignored_beta_settings(beta, beta_contact=0.5) is not None:
+            raise ZooConfigError(f"{conf_file} [{env_id}]: -optimize tunes beta_contact, which beta {beta!r} would "
+                                 f"ignore; to tune the blend use beta 'phase' (the default) or 'constant'")  # fmt: skip
+    return section
 
 
 def run_zoo(script: str, argv: Sequence[str]) -> int:
@@ -397,7 +410,7 @@ def train_zoo(algo: str, env_id: str, *, n_timesteps: int | None = None, seed: i
     register_with_rl_zoo()
     conf = str(conf_file) if conf_file is not None else str(ZOO_CONFIGS / f"{algo}.yml")
     optimizing = "-optimize" in zoo_args or "--optimize-hyperparameters" in zoo_args
-    check_zoo_config(conf, algo, env_id, None if optimizing else hyperparams)
+    check_train_config(conf, algo, env_id, hyperparams, optimizing)
     argv = ["--algo", algo, "--env", env_id, "--conf-file", conf, "-f", str(log_folder), "--seed", str(int(seed))]
     if n_timesteps is not None:
         argv += ["-n", str(int(n_timesteps))]

@@ -71,18 +71,24 @@ class BetaSchedule:
                   beta_free: float | None = None, beta_contact: float | None = None) -> BetaSchedule:
         """The schedule of :class:`ResidualSAC`'s ``beta, beta_free, beta_contact`` arguments.
 
-        None takes this class's default (``mode``, ``free``, ``contact``). ``"phase"`` /
-        ``"constant"`` take their values from ``beta_free`` / ``beta_contact``; any other
-        ``beta`` goes through :meth:`from_spec`. ``beta_free`` and ``beta_contact`` are
-        range-checked either way.
+        None takes this class's default (``mode``, ``free``, ``contact``). ``"phase"`` takes its
+        values from ``beta_free`` / ``beta_contact``, ``"constant"`` from ``beta_contact``; any
+        other ``beta`` (a number, a dict) goes through :meth:`from_spec` and says everything
+        itself. A ``beta_free`` / ``beta_contact`` that the schedule would not read is an error
+        (:func:`ignored_beta_settings`), and both are range-checked.
         """
         default = cls()
         phase_values = cls(free=default.free if beta_free is None else beta_free,
                            contact=default.contact if beta_contact is None else beta_contact)
         beta = default.mode if beta is None else beta
         if isinstance(beta, str) and beta in BETA_MODES:
-            return cls(mode=beta, free=phase_values.free, contact=phase_values.contact, value=phase_values.contact)
-        return cls.from_spec(beta)
+            schedule = cls(mode=beta, free=phase_values.free, contact=phase_values.contact, value=phase_values.contact)
+        else:
+            schedule = cls.from_spec(beta)
+        problem = ignored_beta_settings(beta, beta_free, beta_contact)
+        if problem:
+            raise ValueError(problem)
+        return schedule
 
     def __call__(self, contact_phase: np.ndarray | int) -> np.ndarray:
         """Beta for each contact phase (same shape as ``contact_phase``)."""
@@ -94,6 +100,35 @@ class BetaSchedule:
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form (for logs and configs)."""
         return asdict(self)
+
+
+def ignored_beta_settings(beta: Any, beta_free: float | None = None, beta_contact: float | None = None) -> str | None:
+    """Why ``beta_free`` / ``beta_contact`` would be ignored beside ``beta``, or None when they are not.
+
+    ``beta_free`` is read by ``beta="phase"`` only (the default, None); ``beta_contact`` by
+    ``"phase"`` and ``"constant"``. A number or a dict states the whole schedule itself.
+    """
+    given = [f"{name}={value!r}" for name, value in (("beta_free", beta_free), ("beta_contact", beta_contact))
+             if value is not None]  # fmt: skip
+    if not given or beta is None or beta == "phase":
+        return None
+    if beta == "constant":
+        if beta_free is None:
+            return None
+        return (f"beta_free={beta_free!r} only applies to beta 'phase' (beta in free space); beta 'constant' uses "
+                f"beta_contact everywhere: drop beta_free, or use beta 'phase'")  # fmt: skip
+    settings = " and ".join(given)
+    names = " and ".join(g.split("=", 1)[0] for g in given)
+    if isinstance(beta, dict | BetaSchedule):
+        return (f"{settings} beside a beta dict would be ignored: the dict gives the whole schedule "
+                f"(keys mode, value, free, contact); drop {names}, or set them as the dict's free / contact")  # fmt: skip
+    if beta_free is None:
+        return (f"{settings} only applies to beta 'phase' (beta in contact) or 'constant' (beta everywhere); with "
+                f"a numeric beta ({beta!r}) it would be ignored: drop beta_contact, or give beta 'constant' with "
+                f"beta_contact instead of the number")  # fmt: skip
+    return (f"{settings} only {'applies' if len(given) == 1 else 'apply'} to beta 'phase' (beta_free in free "
+            f"space, beta_contact in contact); with a numeric beta ({beta!r}) {names} would be ignored: drop "
+            f"{names}, or use beta 'phase'")  # fmt: skip
 
 
 def blend(observation: dict[str, Any], rl_action: np.ndarray, schedule: BetaSchedule) -> np.ndarray:

@@ -46,7 +46,9 @@ class ResidualSAC(SAC):
             ``beta="constant"`` (paper: ~0.7).
 
         ``None`` for any of the three is :class:`BetaSchedule`'s default (the paper's: phase,
-        0 in free space, 0.7 in contact), which is where the defaults live.
+        0 in free space, 0.7 in contact), which is where the defaults live. A ``beta_free`` /
+        ``beta_contact`` that ``beta`` would not read (beside a number or a dict; ``beta_free``
+        beside ``"constant"``) raises ``ValueError``.
         **kwargs: every :class:`stable_baselines3.SAC` argument.
     """
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -85,6 +86,27 @@ def test_beta_schedule_values_and_errors():
         BetaSchedule.from_spec({"mode": "phase", "contactt": 0.5})
 
 
+@pytest.mark.parametrize(("beta", "free", "contact", "message"), [
+    (0.7, None, 0.9, "beta_contact=0.9 only applies to beta 'phase' (beta in contact) or 'constant' (beta everywhere); "
+                     "with a numeric beta (0.7) it would be ignored: drop beta_contact"),
+    (0.7, 0.1, None, "beta_free=0.1 only applies to beta 'phase'"),
+    (0.3, 0.1, 0.9, "beta_free=0.1 and beta_contact=0.9 only apply to beta 'phase'"),
+    ("constant", 0.1, 0.5, "beta_free=0.1 only applies to beta 'phase' (beta in free space); beta 'constant' uses "
+                           "beta_contact everywhere: drop beta_free"),
+    ({"mode": "phase", "contact": 0.6}, None, 0.9, "beta_contact=0.9 beside a beta dict would be ignored"),
+])  # fmt: skip
+def test_a_beta_setting_the_schedule_would_ignore_is_an_error(beta, free, contact, message):
+    # a numeric beta is constant everywhere: a beta_contact beside it used to be range-checked and dropped
+    with pytest.raises(ValueError, match=re.escape(message)):
+        BetaSchedule.from_args(beta, free, contact)
+
+
+def test_the_beta_settings_a_schedule_reads():
+    assert BetaSchedule.from_args(None, 0.1, 0.8) == BetaSchedule(mode="phase", free=0.1, contact=0.8)
+    assert BetaSchedule.from_args("constant", None, 0.5)(np.array([0, 1])).tolist() == [0.5, 0.5]
+    assert BetaSchedule.from_args(0.4).value == 0.4
+
+
 def test_buffer_stores_rl_action_and_env_gets_the_blend():
     env = ExecutedActions(gym.make(STATE_ID, horizon=40))
     model = ResidualSAC("DrQPolicy", env, **{**SMALL, "learning_starts": 30})
@@ -107,7 +129,8 @@ def test_buffer_stores_rl_action_and_env_gets_the_blend():
 
 @pytest.mark.parametrize("beta", ["phase", "constant", 0.45, {"mode": "phase", "free": 0.2, "contact": 0.6}])
 def test_save_load_round_trip(tmp_path, state_env, beta):
-    model = ResidualSAC("DrQPolicy", state_env, beta=beta, beta_contact=0.55, **SMALL)
+    beta_contact = 0.55 if isinstance(beta, str) else None  # a number or a dict gives the whole schedule
+    model = ResidualSAC("DrQPolicy", state_env, beta=beta, beta_contact=beta_contact, **SMALL)
     model.learn(30)
     path = tmp_path / "model.zip"
     model.save(path)

@@ -18,7 +18,7 @@ import yaml  # noqa: E402
 
 import embodied_envs  # noqa: E402,F401
 from embodied_algos.cli import main  # noqa: E402
-from embodied_algos.zoo import ZOO_CONFIGS, ZooConfigError, check_zoo_config  # noqa: E402
+from embodied_algos.zoo import ZOO_CONFIGS, ZooConfigError, check_train_config, check_zoo_config  # noqa: E402
 
 STATE_ID = "embodied_envs/RJ45InsertionState-v0"
 
@@ -109,11 +109,20 @@ def test_enjoy_renders_only_where_a_window_can_open(monkeypatch):
     ({"policy_kwargs": "dict(net_arch=UNDEFINED)"}, "does not evaluate"),
     ({"beta": 1.7}, r"\[0, 1\]"),
     ({"beta": "sometimes"}, "allowed"),
+    ({"beta": 0.7, "beta_contact": 0.9}, "beta_contact=0.9 only applies to beta 'phase'"),
 ])
 def test_bad_yaml_is_a_clear_error(tmp_path, patch, message):
     conf = _conf(tmp_path, {**SMOKE, **patch})
     with pytest.raises(ZooConfigError, match=message):
         check_zoo_config(conf, "residual_sac", STATE_ID)
+
+
+def test_optimizing_a_numeric_beta_is_an_error(tmp_path):
+    # the sampler tunes beta_contact, which a numeric beta ignores: refused before any trial runs
+    conf = _conf(tmp_path, SMOKE)
+    with pytest.raises(ZooConfigError, match=r"-optimize tunes beta_contact, which beta 0\.7 would ignore"):
+        check_train_config(conf, "residual_sac", STATE_ID, {"beta": 0.7}, optimizing=True)
+    check_train_config(conf, "residual_sac", STATE_ID, {"beta": "constant"}, optimizing=True)
 
 
 def test_bad_yaml_through_the_cli_exits_with_the_message(tmp_path, capsys):
