@@ -48,3 +48,28 @@ def test_summary_line_names_the_interval_and_says_when_it_was_clipped():
     plain = {"mean": 1.0, "std": 0.0, "ci95_low": 1.0, "ci95_high": 1.0, "n": 4}
     lines = api.summary_lines({"metrics": {"success": wilson, "return": plain, "mean_q": plain, "peak_force": plain}})
     assert lines[0].endswith("(95% CI 0.150 .. 0.850, n=4, Wilson)") and lines[1].endswith("n=4, t)")
+
+
+def test_an_evaluation_on_a_reused_env_equals_one_on_a_fresh_env():
+    """``evaluate_deck(env=...)`` on an env that has run other episodes (and a trained-looking
+    policy's worth of collisions) gives exactly the fresh env's result for the same seed."""
+    import torch
+
+    from embodied_algos.evaluation import evaluate_deck
+    from embodied_envs.deck.heuristic import HeuristicPolicy
+    from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
+
+    kwargs = {"num_agents": 4, "max_cycles": 120, "disturbance": "obstacles"}
+
+    def heuristic(env):  # a fresh policy stream for every evaluation: only the env is reused
+        policy = HeuristicPolicy(env.core, jitter=0.3, seed=5)
+        return lambda td: torch.as_tensor(policy())
+
+    env = DeckSwarmTorchEnv(num_envs=3, seed=1, **kwargs)
+    evaluate_deck(heuristic(env), kwargs, n_episodes=5, seed=777, env=env)  # other episodes first
+    reused = evaluate_deck(heuristic(env), kwargs, n_episodes=3, seed=123, env=env)
+    env = DeckSwarmTorchEnv(num_envs=3, seed=123, **kwargs)
+    fresh = evaluate_deck(heuristic(env), kwargs, n_episodes=3, seed=123, env=env)
+    assert reused["episodes"] == fresh["episodes"]
+    totals = {k: sum(e[k] for e in fresh["episodes"]) for k in ("collisions", "requests_delivered")}
+    assert totals["collisions"] > 0 and totals["requests_delivered"] > 0, totals  # a contested, busy run
