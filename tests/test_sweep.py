@@ -408,6 +408,8 @@ def test_reevaluation_with_sampled_actions_is_a_sweep_of_its_own(swept, tmp_path
     assert set(cells) == {k for k, r in original.items() if r["status"] == "ok"}
     for k, r in cells.items():
         assert r["eval"]["stochastic"] is True and r["eval_argv"][-1] == "--stochastic"
+        # the call it made (api.evaluate, not the command line) is the cell's own, sampling
+        assert r["eval_call"] == {**original[k]["eval_call"], "stochastic": True, "out": r["eval_call"]["out"]}
         assert r["eval"]["seed"] == original[k]["eval"]["seed"] and r["reevaluated_from"].endswith(f"{k}.json")
     assert json.loads((out / "sweep.json").read_text())["name"] == "tiny_sampled"
     assert (out / "tables.md").read_text() == tables_markdown(summarize(out))

@@ -2,11 +2,14 @@
 
 ``embodied sweep`` evaluates a cell with its YAML's ``eval`` settings; for the deck sweeps that is
 the most likely action (``stochastic`` off). PPO-family policies are trained to act by sampling, so
-this script runs each finished cell's own ``embodied eval`` command again with ``--stochastic``
-(same episodes, same seed) and writes the results as a new sweep folder: ``sweep.json`` (renamed,
-with the re-evaluation recorded), ``cells/<id>.json`` (the original record with its ``eval``
-replaced and ``reevaluated_from`` added) and, through ``embodied report``, ``report.md`` and
-``tables.md``. Cells that failed or have not run are left out (the report lists them as missing).
+this script evaluates each finished cell again the way the sweep did, with
+:func:`embodied_algos.api.evaluate` and the cell's own evaluation settings
+(:func:`embodied_algos.sweep.cell.cell_calls`: same episodes, same seed), but sampling the actions,
+and writes the results as a new sweep folder: ``sweep.json`` (renamed, with the re-evaluation
+recorded), ``cells/<id>.json`` (the original record with its ``eval`` replaced, ``eval_call`` /
+``eval_argv`` the new call and the ``embodied eval`` command that does the same, and
+``reevaluated_from`` added) and, through ``embodied report``, ``report.md`` and ``tables.md``.
+Cells that failed or have not run are left out (the report lists them as missing).
 
 Usage::
 
@@ -17,28 +20,24 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
 import sys
 from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from embodied_algos.cli import main as embodied
-from embodied_algos.sweep.cell import local_run_dir
+from embodied_algos import api
+from embodied_algos.errors import USAGE_EXIT, is_usage_error
+from embodied_algos.sweep.cell import cell_calls, eval_command, local_run_dir
 from embodied_algos.sweep.report import load_results, write_report
 from embodied_algos.sweep.runner import cell_json_path
 
 
-def sampled_eval_argv(record: dict, run_dir: Path, out_json: Path) -> list[str]:
-    """The cell's ``embodied eval`` command with ``--stochastic``, its run folder and a new JSON path."""
-    argv = list(record["eval_argv"])
-    for flag, value in (("--folder", str(run_dir)), ("--json", str(out_json))):
-        argv[argv.index(flag) + 1] = value
-    if "--stochastic" not in argv:
-        argv.append("--stochastic")
-    return argv
+def sampled_eval_call(record: dict, run_dir: Path, out_json: Path) -> dict:
+    """The :func:`embodied_algos.api.evaluate` arguments of the cell's own evaluation (from its
+    ``config``), with sampled actions, its run folder here and a new JSON path."""
+    _, call = cell_calls(record["config"], run_dir.parent, out_json, run_dir)
+    return {**call, "stochastic": True}
 
 
 def _reevaluated(path: Path, record: dict) -> bool:
@@ -64,12 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     for rec in tqdm(done, desc="re-evaluate", unit="cell"):
         run_dir = local_run_dir(args.sweep, rec["run_dir"])
         eval_json = out / "evals" / f"{rec['cell_id']}.json"
-        cmd = sampled_eval_argv(rec, run_dir, eval_json)
-        with contextlib.redirect_stdout(io.StringIO()):
-            rc = embodied(cmd)
-        if rc:
-            sys.exit(f"embodied {' '.join(cmd)} exited with {rc}")
-        new = {**rec, "eval": json.loads(eval_json.read_text()), "eval_argv": cmd,
+        call = sampled_eval_call(rec, run_dir, eval_json)
+        api.evaluate(**call)
+        new = {**rec, "eval": json.loads(eval_json.read_text()), "eval_call": call, "eval_argv": eval_command(call),
                "reevaluated_from": str(cell_json_path(args.sweep, rec["cell_id"]))}  # fmt: skip
         cell_json_path(out, rec["cell_id"]).write_text(json.dumps(new, indent=2))
     name = out.name
@@ -84,4 +80,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except Exception as err:
+        if not is_usage_error(err):
+            raise
+        print(f"reevaluate.py: error: {' '.join(str(err).split())}", file=sys.stderr)  # one line, no traceback
+        raise SystemExit(USAGE_EXIT) from None
