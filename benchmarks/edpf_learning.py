@@ -38,12 +38,12 @@ ZOO = Path(__file__).resolve().parents[1] / "zoo_configs" / "edpf_bdr.yml"
 ALGOS = ("edpf_bdr", "mappo", "qmix", "ippo")
 
 
-def run_edpf(args, env_kwargs: dict, params: dict) -> dict:
+def run_edpf(args, env_kwargs: dict, params: dict, meta: dict) -> dict:
     cfg = build_config(ZOO, DECK_ENV_ID, params, env_kwargs, args.frames)
     trainer = EDPFTrainer(cfg, seed=args.seed, log_dir=args.log_dir, progress=False)
     eval_kwargs = {**cfg.env_kwargs, "frame_stack": cfg.frame_stack}
     curve = LearningCurve(eval_kwargs, args.minutes * 60, args.eval_every, args.eval_episodes, label=args.algo,
-                          verbose=True)  # fmt: skip
+                          verbose=True, out=args.out, meta=meta)  # fmt: skip
     chunk = cfg.num_envs * cfg.rollout_len
     curve.start()
     while trainer.frames < args.frames:
@@ -68,13 +68,13 @@ def run_edpf(args, env_kwargs: dict, params: dict) -> dict:
     return {"eval_env_kwargs": eval_kwargs, "config": dataclasses.asdict(cfg), **curve.summary()}
 
 
-def run_baseline(args, env_kwargs: dict, params: dict) -> dict:
+def run_baseline(args, env_kwargs: dict, params: dict, meta: dict) -> dict:
     from embodied_algos.benchmarl_baselines import read_run_config, train_baseline
     from embodied_envs.integrations.benchmarl import DeckSwarmTask
 
     eval_kwargs = dict(DeckSwarmTask.CARRIER.get_task(config=dict(env_kwargs)).config)
     curve = LearningCurve(eval_kwargs, args.minutes * 60, args.eval_every, args.eval_episodes, label=args.algo,
-                          verbose=True)  # fmt: skip
+                          verbose=True, out=args.out, meta=meta)  # fmt: skip
     callback = BenchMARLCurveCallback(curve, args.algo)
     run = train_baseline(args.algo, env_kwargs, args.frames, args.seed, args.log_dir, params, progress=False,
                          callbacks=[callback])  # fmt: skip
@@ -139,14 +139,12 @@ def main() -> None:
     params = parse_kv_pairs(args.hyperparams, flag="-params")
     if args.algo == "edpf_bdr":
         params = {"D_target": args.d_target, "torch_threads": args.threads, **params}
-        body = run_edpf(args, env_kwargs, params)
-    else:
-        body = run_baseline(args, env_kwargs, params)
-    result = {"algo": args.algo, "env_id": DECK_ENV_ID, "env_kwargs": env_kwargs, "seed": args.seed,
-              "hyperparams": params, "frame_budget": args.frames, "threads": args.threads,
-              "command": "python benchmarks/edpf_learning.py " + " ".join(sys.argv[1:]),
-              "target_success": 0.95, "paper_success": 0.95, **body}  # fmt: skip
-    write_json(result, args.out)
+    meta = {"algo": args.algo, "env_id": DECK_ENV_ID, "env_kwargs": env_kwargs, "seed": args.seed,
+            "hyperparams": params, "frame_budget": args.frames, "threads": args.threads,
+            "command": "python benchmarks/edpf_learning.py " + " ".join(sys.argv[1:]),
+            "target_success": 0.95, "paper_success": 0.95}  # fmt: skip
+    run = run_edpf if args.algo == "edpf_bdr" else run_baseline
+    write_json({**meta, **run(args, env_kwargs, params, meta), "finished": True}, args.out)
 
 
 if __name__ == "__main__":

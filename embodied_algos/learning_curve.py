@@ -14,10 +14,12 @@ wall-clock budget is used up.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from benchmarl.experiment.callback import Callback
@@ -45,11 +47,15 @@ class LearningCurve:
         modes: which of :data:`EVAL_MODES` to evaluate at every point.
         label: printed before every point when ``verbose``.
         verbose: print one line per point (minutes, frames, success per mode, load average).
+        out: if given, :meth:`summary` (with ``"finished": false`` and ``meta``) is written there
+            as JSON after every point, so a run that is stopped keeps its curve.
+        meta: what that JSON carries besides the summary (algo, deck, command, ...).
     """
 
     def __init__(self, env_kwargs: dict[str, Any], budget_s: float, eval_every_s: float,
                  eval_episodes: int = 20, eval_seed: int = 10_000,
-                 modes: tuple[str, ...] = EVAL_MODES, label: str = "", verbose: bool = False) -> None:  # fmt: skip
+                 modes: tuple[str, ...] = EVAL_MODES, label: str = "", verbose: bool = False,
+                 out: str | None = None, meta: dict[str, Any] | None = None) -> None:  # fmt: skip
         bad = [m for m in modes if m not in EVAL_MODES]
         if bad or not modes:
             raise ValueError(f"eval modes {list(modes)}; allowed: {', '.join(EVAL_MODES)}")
@@ -58,6 +64,7 @@ class LearningCurve:
         self.env_kwargs, self.budget_s, self.eval_every_s = dict(env_kwargs), float(budget_s), float(eval_every_s)
         self.eval_episodes, self.eval_seed, self.modes = int(eval_episodes), int(eval_seed), tuple(modes)
         self.label, self.verbose = label, verbose
+        self.out, self.meta = out, dict(meta or {})
         self.points: list[dict[str, Any]] = []
         self._start: float | None = None
         self._eval_s = 0.0
@@ -106,7 +113,18 @@ class LearningCurve:
         self._eval_s += time.perf_counter() - t_eval
         if self.verbose:
             print(self.describe(point), flush=True)
+        if self.out is not None:
+            self.write(finished=False)
         return True
+
+    def write(self, finished: bool, **extra: Any) -> None:
+        """Write ``meta``, :meth:`summary`, ``extra`` and ``finished`` as JSON to :attr:`out`."""
+        path = Path(self.out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        body = {**self.meta, **extra, **self.summary(), "finished": finished}
+        tmp = path.with_name(path.name + ".partial")
+        tmp.write_text(json.dumps(body, indent=2, default=float))
+        os.replace(tmp, path)
 
     def describe(self, point: dict[str, Any]) -> str:
         """One line: training minutes, frames, mean success [95 % interval] per mode, load."""

@@ -3,6 +3,7 @@ BenchMARL callback that ends a baseline on its wall-clock budget."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -25,8 +26,10 @@ def _random(seed: int = 0):
     return policy
 
 
-def test_the_clock_excludes_evaluations_and_points_follow_the_schedule():
-    curve = LearningCurve(ENV_KWARGS, budget_s=0.6, eval_every_s=0.2, eval_episodes=3)
+def test_the_clock_excludes_evaluations_and_points_follow_the_schedule(tmp_path):
+    out = tmp_path / "curve.json"
+    curve = LearningCurve(ENV_KWARGS, budget_s=0.6, eval_every_s=0.2, eval_episodes=3, out=str(out),
+                          meta={"algo": "random"})  # fmt: skip
     curve.start()
     added = []
     while not curve.spent:
@@ -43,6 +46,9 @@ def test_the_clock_excludes_evaluations_and_points_follow_the_schedule():
         assert set(p["sampled"]) == set(p["greedy"]) == {"success_rate", "cumulative_reward_mean", "collisions"}
     summary = curve.summary()
     assert summary["sampled"]["final_success"] == curve.points[-1]["sampled"]["success_rate"]
+    written = json.loads(out.read_text())  # rewritten after every point: a stopped run keeps its curve
+    assert written["algo"] == "random" and written["finished"] is False
+    assert len(written["curve"]) == len(curve.points)
 
 
 def test_points_of_two_runs_face_the_same_episodes():
