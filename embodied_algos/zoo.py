@@ -257,6 +257,86 @@ def check_train_config(conf_file: str | Path, algo: str, env_id: str, hyperparam
     return section
 
 
+class _Parser(Exception):
+    """Carries the parser out of an rl_zoo3 entry point at its ``parse_args`` (:func:`zoo_parser`)."""
+
+    def __init__(self, parser: Any) -> None:
+        super().__init__("rl_zoo3 parser captured")
+        self.parser = parser
+
+
+def _zoo_entry(script: str) -> Any:
+    """rl_zoo3's entry point of ``script`` (``train``, ``enjoy``, ``record_video``), a callable."""
+    if script == "train":
+        from rl_zoo3.train import train
+
+        return train
+    if script == "enjoy":
+        from rl_zoo3.enjoy import enjoy
+
+        return enjoy
+    if script == "record_video":
+        import runpy
+
+        def entry() -> None:  # rl_zoo3's record_video is a __main__ script, not a function
+            runpy.run_module("rl_zoo3.record_video", run_name="__main__")
+
+        return entry
+    raise ValueError(f"unknown rl_zoo3 script {script!r}; allowed: train, enjoy, record_video")
+
+
+def zoo_parser(script: str) -> Any:
+    """rl_zoo3's own ``argparse`` parser of ``script``, built by its entry point, which stops at
+    its ``parse_args`` call: nothing of the script runs."""
+    import argparse
+    from unittest import mock
+
+    register_with_rl_zoo()  # our algorithms are among --algo's choices
+
+    def capture(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        raise _Parser(self)
+
+    with mock.patch.object(argparse.ArgumentParser, "parse_args", capture):
+        try:
+            _zoo_entry(script)()
+        except _Parser as found:
+            return found.parser
+    raise RuntimeError(f"rl_zoo3's {script} did not parse its flags")
+
+
+def check_zoo_flags(script: str, argv: Sequence[str]) -> None:
+    """Raise :class:`ZooConfigError` for a flag rl_zoo3's ``script`` does not take (naming it and
+    the closest flag it does take) or a value its parser rejects: one line, where rl_zoo3 itself
+    would print its whole usage block and exit."""
+    import difflib
+
+    parser = zoo_parser(script)
+    command = f"embodied {script.replace('_', '-')}"
+    algo = _flag_value(argv, "--algo") or "ALGO"
+    listing = f"'{command} --algo {algo} --help' lists rl_zoo3's flags"
+
+    def error(message: str) -> None:
+        raise ZooConfigError(f"{message}; {listing}")
+
+    parser.error = error  # this parser only: rl_zoo3 builds a new one when it runs
+    try:
+        _, extra = parser.parse_known_args([str(tok) for tok in argv])
+    except ZooConfigError:
+        raise
+    except Exception as err:  # a value rl_zoo3's own action evaluates (StoreDict: Python text)
+        raise ZooConfigError(f"rl_zoo3 {script}: {type(err).__name__}: {err}") from err
+    flags = [tok for tok in extra if tok.startswith("-")]
+    if flags:
+        options = sorted(parser._option_string_actions)
+        named = []
+        for flag in flags:
+            close = difflib.get_close_matches(flag.split("=", 1)[0], options, n=1, cutoff=0.6)
+            named.append(repr(flag) + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise ZooConfigError(f"unknown flag{'s' if len(named) > 1 else ''} {', '.join(named)}; {listing}")
+    if extra:
+        raise ZooConfigError(f"unexpected argument(s) {extra}; {listing}")
+
+
 def run_zoo(script: str, argv: Sequence[str]) -> int:
     """Run rl_zoo3's ``train``, ``enjoy`` or ``record_video`` entry point with ``argv``.
 
@@ -266,21 +346,13 @@ def run_zoo(script: str, argv: Sequence[str]) -> int:
     """
     register_with_rl_zoo()
     wants_help = any(tok in ("-h", "--help") for tok in argv)
-    if script == "train":
-        from rl_zoo3.train import train as entry
-        if not wants_help:
+    entry = _zoo_entry(script)
+    if not wants_help:
+        check_zoo_flags(script, argv)
+        if script == "train":
             argv = zoo_train_argv(argv)
-    elif script == "enjoy":
-        from rl_zoo3.enjoy import enjoy as entry
-        if not wants_help:
+        elif script == "enjoy":
             argv = headless_enjoy_argv(argv)
-    elif script == "record_video":
-        import runpy
-
-        def entry() -> None:  # rl_zoo3's record_video is a __main__ script, not a function
-            runpy.run_module("rl_zoo3.record_video", run_name="__main__")
-    else:
-        raise ValueError(f"unknown rl_zoo3 script {script!r}; allowed: train, enjoy, record_video")
     with _argv(f"embodied {script.replace('_', '-')}", argv):
         entry()
     return 0
@@ -409,8 +481,6 @@ def train_zoo(algo: str, env_id: str, *, n_timesteps: int | None = None, seed: i
         raise ZooConfigError(f"zoo_args {own}: these are set by the arguments {', '.join(names)}")
     register_with_rl_zoo()
     conf = str(conf_file) if conf_file is not None else str(ZOO_CONFIGS / f"{algo}.yml")
-    optimizing = "-optimize" in zoo_args or "--optimize-hyperparameters" in zoo_args
-    check_train_config(conf, algo, env_id, hyperparams, optimizing)
     argv = ["--algo", algo, "--env", env_id, "--conf-file", conf, "-f", str(log_folder), "--seed", str(int(seed))]
     if n_timesteps is not None:
         argv += ["-n", str(int(n_timesteps))]
@@ -421,7 +491,10 @@ def train_zoo(algo: str, env_id: str, *, n_timesteps: int | None = None, seed: i
     if progress:
         argv.append("--progress")
     argv += [str(tok) for tok in zoo_args]
-    from rl_zoo3.train import train as entry
+    check_zoo_flags("train", argv)  # a typo in zoo_args: one line now, not rl_zoo3's usage block later
+    optimizing = "-optimize" in zoo_args or "--optimize-hyperparameters" in zoo_args
+    check_train_config(conf, algo, env_id, hyperparams, optimizing)
+    entry = _zoo_entry("train")
 
     made: list[Any] = []
     with _recording_experiment_managers(made), _argv("embodied train", argv):

@@ -144,6 +144,25 @@ def test_bad_input_is_one_line_and_exit_status_2(capsys, argv, expected):
     assert expected in _one_error_line(capsys, argv[0])
 
 
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["train", "--n-timestepz", "10"], "unknown flag '--n-timestepz' (did you mean '--n-timesteps'?); "
+                                       "'embodied train --algo residual_sac --help' lists rl_zoo3's flags"),
+    (["train", "--eval-freq", "often"], "argument --eval-freq: invalid int value: 'often'"),
+    (["train", "--no-such-flag"], "unknown flag '--no-such-flag'; "),
+    (["enjoy", "--exp-idd", "1"], "unknown flag '--exp-idd' (did you mean '--exp-id'?)"),
+])  # fmt: skip
+def test_an_rl_zoo_flag_typo_is_one_line_naming_it(capsys, tmp_path, argv, expected):
+    # rl_zoo3's own parser printed its whole usage block; nothing may run or be written first
+    command, *flags = argv
+    with capsys.disabled():  # robosuite's logger keeps the stderr it first sees: not this test's capture
+        import robosuite  # noqa: F401
+    full = [command, "--algo", "residual_sac", "--env", "embodied_envs/RJ45InsertionState-v0", "-f", str(tmp_path / "logs"),
+            *flags]  # fmt: skip
+    assert main(full) == 2
+    assert expected in _one_error_line(capsys, command)
+    assert not (tmp_path / "logs").exists()
+
+
 def test_an_insertion_env_kwarg_is_checked_before_the_episodes_run(capsys, tmp_path):
     # a bad key or value was a 33-52-line traceback from inside the evaluation (or rl_zoo3)
     base = ["eval", "--algo", "planner", "--env", "embodied_envs/RJ45InsertionState-v0", "--n-episodes", "1",
