@@ -131,6 +131,9 @@ ALGORITHM_DEFAULTS: dict[str, dict[str, Any]] = {
 #: Hidden layers of the actor (or QMIX's per-agent Q-network) and of the critic.
 ACTOR_CELLS = [128, 128]
 CRITIC_CELLS = [256, 256]
+#: the ``hyperparams`` key that picks the network size (:func:`network_cells`), and its values
+NETWORK_KEY = "network"
+NETWORKS = ("default", "matched")
 
 #: ExperimentConfig fields that :func:`train_baseline` sets itself (not ``hyperparams`` keys).
 _RESERVED = {
@@ -154,7 +157,7 @@ def allowed_hyperparams(algo: str) -> list[str]:
     algo = _check_algo(algo)
     algo_keys = _field_names(_ALGO_CONFIGS[algo])
     exp_keys = [k for k in _field_names(ExperimentConfig) if k not in _RESERVED]
-    return algo_keys + [k for k in exp_keys if k not in algo_keys]
+    return [NETWORK_KEY] + algo_keys + [k for k in exp_keys if k not in algo_keys]
 
 
 def _check_algo(algo: str) -> str:
@@ -208,6 +211,8 @@ def build_configs(
     algo_keys, exp_keys = set(_field_names(type(algo_cfg))), set(_field_names(ExperimentConfig))
     allowed = allowed_hyperparams(algo)
     for key, value in (hyperparams or {}).items():
+        if key == NETWORK_KEY:
+            continue  # the model size, handled by network_cells
         if key in _RESERVED:
             raise ValueError(f"hyperparameter {key!r} cannot be set ({_RESERVED[key]})")
         if key in algo_keys:
@@ -224,14 +229,94 @@ def build_configs(
     return algo_cfg, exp_cfg
 
 
-def _model_configs() -> tuple[MlpConfig, MlpConfig]:
+def _model_configs(actor_cells: list[int] = ACTOR_CELLS,
+                   critic_cells: list[int] = CRITIC_CELLS) -> tuple[MlpConfig, MlpConfig]:  # fmt: skip
     actor = MlpConfig.get_from_yaml()
-    actor.num_cells = list(ACTOR_CELLS)
+    actor.num_cells = list(actor_cells)
     actor.activation_class = torch.nn.ReLU
     critic = MlpConfig.get_from_yaml()
-    critic.num_cells = list(CRITIC_CELLS)
+    critic.num_cells = list(critic_cells)
     critic.activation_class = torch.nn.ReLU
     return actor, critic
+
+
+# ---------------------------------------------------------------------------- network size
+def _mlp_parameters(n_in: int, cells: list[int], n_out: int) -> int:
+    sizes = [n_in, *cells, n_out]
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def baseline_parameters(algo: str, task_config: dict[str, Any], actor_cells: list[int],
+                        critic_cells: list[int]) -> int:  # fmt: skip
+    """Trainable parameters of BenchMARL's ``algo`` on the deck (what its loss module optimises).
+
+    MAPPO: a shared actor MLP on the flat observation and a centralised critic MLP on the global
+    state; IPPO: the same actor and a shared critic MLP on the agent's own observation; QMIX: the
+    per-agent Q-network MLP and BenchMARL's QMIX mixer (hypernetworks on the global state, width
+    ``mixing_embed_dim`` = 32). ``tests/test_benchmarl_baselines.py`` checks these counts against
+    the parameters of the real experiments.
+    """
+    from embodied_envs.deck.core import NUM_ACTIONS
+    from embodied_envs.deck.observations import NUM_CHANNELS, NUM_PROPRIO
+    from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
+
+    env = DeckSwarmTorchEnv(num_envs=1, **task_config)
+    side = 2 * env.core.cfg.view_radius + 1
+    n, state = env.core.num_agents, env.core.state_dim
+    obs = env.core.cfg.frame_stack * NUM_CHANNELS * side * side + NUM_PROPRIO
+    actor = _mlp_parameters(obs, actor_cells, NUM_ACTIONS)
+    if algo == "mappo":
+        return actor + _mlp_parameters(state, critic_cells, 1)
+    if algo == "ippo":
+        return actor + _mlp_parameters(obs, critic_cells, 1)
+    embed = 32  # QMIX mixer: hyper_w_1 (state -> N x embed), hyper_w_final, hyper_b_1, V (2 layers)
+    return (actor + (state * n * embed + n * embed) + (state * embed + embed) * 2
+            + (state * embed + embed) + (embed + 1))  # fmt: skip
+
+
+def edpf_parameters(task_config: dict[str, Any]) -> int:
+    """Parameters of EDPF-BDR's default networks (shared actor, critic, N individual nets) on the deck."""
+    from embodied_algos.edpf_bdr.trainer import EDPFAgent
+    from embodied_envs.deck.observations import NUM_CHANNELS
+    from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
+
+    cfg = EDPFConfig()
+    env = DeckSwarmTorchEnv(num_envs=1, **{**task_config, "frame_stack": cfg.frame_stack})
+    side = 2 * env.core.cfg.view_radius + 1
+    agent = EDPFAgent(cfg, env.core.num_agents, (cfg.frame_stack, NUM_CHANNELS, side, side), env.core.state_dim)
+    return sum(p.numel() for p in agent.parameters())
+
+
+def network_cells(algo: str, task_config: dict[str, Any], network: str = "default") -> dict[str, Any]:
+    """The hidden layers of ``algo``'s networks and their parameter count.
+
+    ``"default"``: :data:`ACTOR_CELLS` / :data:`CRITIC_CELLS` (EDPF's shared actor and critic
+    widths). ``"matched"``: both widened by one common factor (two hidden layers each, integer
+    widths) until the parameter count is the closest to EDPF-BDR's default networks on the same
+    deck (which grow with N: one individual ConvLSTM + LSTM per robot), so that the comparison runs
+    "under identical network scales"; the count lands within a few per cent of EDPF-BDR's.
+    """
+    if network not in NETWORKS:
+        raise ValueError(f"network={network!r}; allowed: {', '.join(NETWORKS)}")
+    edpf = edpf_parameters(task_config)
+
+    def cells(scale: float) -> tuple[list[int], list[int]]:
+        return [round(c * scale) for c in ACTOR_CELLS], [round(c * scale) for c in CRITIC_CELLS]
+
+    scale = 1.0
+    if network == "matched":  # the count grows monotonically with the scale: bisect
+        lo, hi = 0.05, 20.0
+        for _ in range(60):
+            mid = (lo + hi) / 2
+            if baseline_parameters(algo, task_config, *cells(mid)) < edpf:
+                lo = mid
+            else:
+                hi = mid
+        scale = min((lo, hi), key=lambda x: abs(baseline_parameters(algo, task_config, *cells(x)) - edpf))
+    actor, critic = cells(scale)
+    count = baseline_parameters(algo, task_config, actor, critic)
+    return {"network": network, "actor_cells": actor, "critic_cells": critic if algo != "qmix" else None,
+            "parameters": count, "edpf_bdr_parameters": edpf, "ratio_to_edpf_bdr": count / edpf}  # fmt: skip
 
 
 def _jsonable(obj: Any) -> Any:
@@ -331,13 +416,14 @@ def train_baseline(
         raise ValueError(f"n_timesteps must be a positive integer, got {n_timesteps!r}")
     algo_cfg, exp_cfg = build_configs(algo, hyperparams)
     task = DeckSwarmTask.CARRIER.get_task(config=dict(env_kwargs or {}))
+    network = network_cells(algo, dict(task.config), (hyperparams or {}).get(NETWORK_KEY, "default"))
     log_dir = Path(log_dir).resolve()
     log_dir.mkdir(parents=True, exist_ok=True)
     exp_cfg.max_n_frames = int(n_timesteps)
     exp_cfg.max_n_iters = None
     exp_cfg.save_folder = str(log_dir)
     exp_cfg.restore_file = None
-    actor, critic = _model_configs()
+    actor, critic = _model_configs(network["actor_cells"], network["critic_cells"] or CRITIC_CELLS)
 
     torch.manual_seed(seed)
     t0 = time.perf_counter()
@@ -365,6 +451,7 @@ def train_baseline(
             "actor_model": _jsonable(actor),
             "critic_model": None if algo == "qmix" else _jsonable(critic),
         },
+        "network": network,
         "benchmarl_folder": folder.name,
         "status": "running",
     }

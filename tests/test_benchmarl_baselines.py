@@ -191,3 +191,38 @@ def test_bad_hyperparams_and_arguments_are_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a BenchMARL baseline run folder"):
         load_baseline_policy(tmp_path)
     assert not (tmp_path / "config.json").exists()  # nothing was started
+
+
+@pytest.mark.parametrize("algo", BASELINE_ALGOS)
+@pytest.mark.parametrize("network", ["default", "matched"])
+def test_network_sizes_count_the_real_experiments_parameters(algo, network, tmp_path):
+    """``network_cells`` counts what BenchMARL's loss module trains; ``matched`` lands within
+    ±20 % of EDPF-BDR's default networks (the issue's bound; by construction within ~1 %)."""
+    from benchmarl.experiment import Experiment
+
+    from embodied_algos.benchmarl_baselines import _model_configs, build_configs, network_cells
+    from embodied_envs.integrations.benchmarl import DeckSwarmTask
+
+    task = DeckSwarmTask.CARRIER.get_task(config={"num_agents": 3})
+    sizes = network_cells(algo, dict(task.config), network)
+    algo_cfg, exp_cfg = build_configs(algo, {**TINY, "loggers": [], "create_json": False})
+    exp_cfg.save_folder, exp_cfg.max_n_frames = str(tmp_path), 1000
+    actor, critic = _model_configs(sizes["actor_cells"], sizes["critic_cells"] or [8])
+    exp = Experiment(task=task, algorithm_config=algo_cfg, model_config=actor, critic_model_config=critic,
+                     seed=0, config=exp_cfg)  # fmt: skip
+    try:
+        real = sum(p.numel() for p in exp.losses["agents"].parameters())
+    finally:
+        exp.close()
+    assert real == sizes["parameters"]
+    if network == "matched":
+        assert 0.8 <= sizes["ratio_to_edpf_bdr"] <= 1.2, sizes
+    else:
+        assert sizes["actor_cells"] == [128, 128]
+
+
+def test_an_unknown_network_size_is_refused():
+    from embodied_algos.benchmarl_baselines import network_cells
+
+    with pytest.raises(ValueError, match="network='big'; allowed: default, matched"):
+        network_cells("mappo", {"num_agents": 2}, "big")
