@@ -11,13 +11,19 @@ Observation (``obs_mode="pixels"``), time along the stack axis, oldest first:
 * ``plan_action``: float32 ``(6,)`` -- the planner's action ``a_p`` for this step;
 * ``contact_phase``: ``Discrete(2)`` -- 0 free space, 1 contact (from the planner).
 
-``obs_mode="state"`` replaces ``stereo`` by ``pose``: float32 ``(6,)``, the privileged tip
-position in the receptacle frame (``l_y, l_z, l_x``, metres) and the part's rotation vector
-relative to the receptacle (rad), and renders nothing.
+``obs_mode="state"`` replaces ``stereo`` by ``pose``: float32 ``(6,)``, the tip position in the
+receptacle frame (``l_y, l_z, l_x``, metres) and the part's rotation vector relative to the
+receptacle (rad), and renders nothing. ``state_pose="exact"`` (default) gives the simulator's
+truth; ``state_pose="estimate"`` gives what the planner knows instead: the tip from the TCP and
+the grasp-offset estimate, in the frame of the receptacle-pose estimate (the same noisy
+estimates the planner gets, drawn once per episode from ``pose_noise`` / ``grasp_noise``), so
+that pose-noise robustness runs perturb the policy's input too.
 
 Actions: float32 ``(6,)`` in [-1, 1], end-effector increments (see :mod:`.env`). Episodes
-terminate on success or simulation divergence (``info["sim_diverged"]``) and truncate at
+terminate on success or on a stop: the force reflex (``info["reflex"]``), a Panda joint limit or
+simulation divergence (``info["sim_diverged"]``), see ``info["stop_reason"]``; they truncate at
 ``horizon`` steps (the env's own time limit; no TimeLimit wrapper is needed).
+``info["is_success"]`` is full insertion without a stop.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ from embodied_envs.insertion.planner import InsertionPlanner  # noqa: E402
 OBS_MODES = ("pixels", "state")
 RENDER_MODES = ("rgb_array",)
 SUCCESS_DETECTORS = ("geometric", "vision")
+STATE_POSES = ("exact", "estimate")
 FT_LIMIT = 1000.0  # N / N m; readings are clipped to the space
 JOINT_LIMIT = 4.0  # rad, covers every Panda joint range
 POSE_LIMIT = 4.0  # m / rad
@@ -60,6 +67,7 @@ class InsertionGymEnv(gym.Env):
             stereo frames, weights shipped in ``insertion/weights``).
         vision_consecutive: with the vision detector, success needs this many positive frames
             in a row.
+        state_pose: ``"exact"`` or ``"estimate"`` (state mode: what ``obs["pose"]`` is).
         horizon: time limit in policy steps.
         **kwargs: forwarded to :class:`~embodied_envs.insertion.env.InsertionEnv` (gains,
             randomisation ranges, pose noise, reward_config, ...); unknown names are errors.
@@ -69,7 +77,8 @@ class InsertionGymEnv(gym.Env):
 
     def __init__(self, task: str = "rj45", obs_mode: str = "pixels", render_mode: str | None = None,
                  frame_stack: int = 8, image_size: int = 84, success_detector: str = "geometric",
-                 vision_consecutive: int = 2, horizon: int = 200, **kwargs) -> None:
+                 vision_consecutive: int = 2, horizon: int = 200, state_pose: str = "exact",
+                 **kwargs) -> None:
         if task not in TASKS:
             raise ValueError(f"task={task!r} is not valid; allowed values: {sorted(TASKS)}")
         if obs_mode not in OBS_MODES:
@@ -80,6 +89,9 @@ class InsertionGymEnv(gym.Env):
         if success_detector not in SUCCESS_DETECTORS:
             raise ValueError(f"success_detector={success_detector!r} is not valid; allowed "
                              f"values: {list(SUCCESS_DETECTORS)}")
+        if state_pose not in STATE_POSES:
+            raise ValueError(f"state_pose={state_pose!r} is not valid; allowed values: {list(STATE_POSES)}")
+        self.state_pose = state_pose
         if not isinstance(vision_consecutive, (int, np.integer)) or vision_consecutive < 1:
             raise ValueError(f"vision_consecutive={vision_consecutive!r} must be a positive integer")
         self.vision_consecutive = int(vision_consecutive)
@@ -92,7 +104,7 @@ class InsertionGymEnv(gym.Env):
         if bad:
             raise ValueError(f"unknown keyword argument(s) {bad} for InsertionGymEnv; allowed: "
                              f"task, obs_mode, render_mode, frame_stack, image_size, "
-                             f"success_detector, vision_consecutive, horizon, "
+                             f"success_detector, vision_consecutive, horizon, state_pose, "
                              f"{', '.join(_SIM_KWARGS)}")
         self.task, self.obs_mode, self.render_mode = task, obs_mode, render_mode
         self.frame_stack, self.image_size = int(frame_stack), int(image_size)
@@ -155,15 +167,23 @@ class InsertionGymEnv(gym.Env):
                 self.renderer.render(out=self._stereo[:, -1])
 
     def _pose(self) -> np.ndarray:
-        d = self.sim._d
-        st = self.sim.insertion_state()
-        Rr = d.site_xmat[self.sim._seat_site].reshape(3, 3)
-        Rp = d.site_xmat[self.sim._tip_site].reshape(3, 3)
+        sim = self.sim
+        d = sim._d
+        if self.state_pose == "exact":
+            Rr = d.site_xmat[sim._seat_site].reshape(3, 3)
+            Rp = d.site_xmat[sim._tip_site].reshape(3, 3)
+            rel = Rr.T @ (d.site_xpos[sim._tip_site] - d.site_xpos[sim._seat_site])
+        else:  # the planner's knowledge: TCP + grasp-offset estimate, estimated receptacle frame
+            c, s_ = np.cos(sim.receptacle_yaw_estimate), np.sin(sim.receptacle_yaw_estimate)
+            Rr = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            Rp = d.site_xmat[sim._tcp_site].reshape(3, 3)
+            tip = d.site_xpos[sim._tcp_site] + Rp @ sim.grasp_offset_estimate
+            rel = Rr.T @ (tip - sim.receptacle_pos_estimate)
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, (Rr.T @ Rp).flatten())
         rv = np.zeros(3)
         mujoco.mju_quat2Vel(rv, q, 1.0)
-        pose = np.array([st.l_y, st.l_z, st.l_x, *rv], np.float32)
+        pose = np.array([rel[0], rel[1], rel[2], *rv], np.float32)
         return np.clip(pose, -POSE_LIMIT, POSE_LIMIT)
 
     def _obs(self) -> dict:
@@ -199,7 +219,8 @@ class InsertionGymEnv(gym.Env):
         self._push(fill=True)
         obs = self._obs()
         self._last_obs = obs
-        return obs, {"success": False, "sim_diverged": False, "plan_phase": self.planner.phase}
+        return obs, {"success": False, "is_success": False, "sim_diverged": False, "reflex": False,
+                     "stop_reason": None, "plan_phase": self.planner.phase}
 
     def step(self, action):
         """One 50 ms control period."""
@@ -209,10 +230,12 @@ class InsertionGymEnv(gym.Env):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a}")
         success_fn = None
+        pushed = [False]
         if self._detector is not None:
             def success_fn(st):
                 if self._stereo is not None:
                     self._push()
+                    pushed[0] = True
                 return self._vision_success(st)
         reward, done, info = self.sim.step_physics(a, success_fn=success_fn)
         diverged = bool(info["sim_diverged"])
@@ -221,11 +244,12 @@ class InsertionGymEnv(gym.Env):
                    for k, v in self._last_obs.items()}  # the last finite observation
             terminated, truncated = True, False
         else:
-            if self._detector is None or self._stereo is None:
+            if not pushed[0]:
                 self._push()
             self._plan = self.planner.act()
             obs = self._obs()
-            terminated = bool(info["success"])
+            # a stop (force reflex, joint limit) ends the episode as a failure, not a time-out
+            terminated = bool(info["success"]) or info.get("stop_reason") is not None
             truncated = bool(done and not terminated)
         self._last_obs = obs
         info["is_success"] = bool(info["success"])

@@ -8,12 +8,16 @@ from robosuite.models.objects import MujocoXMLObject
 from embodied_envs.insertion.geometry import ConnectorGeometry, get_geometry
 from embodied_envs.insertion.mjcf import asset_path
 
-# contype/conaffinity bits: receptacle geoms collide with everything (3); a rigidly held part
-# collides with the receptacle only (2), so the fingers that hold it cannot fight it; a part
-# grasped by the fingers also collides with them (3).
-PART_BITS_RIGID = 2
-PART_BITS_FINGERS = 3
-RECEPTACLE_BITS = 3
+# contype/conaffinity bits. robosuite's table, floor and arm links are (1, 1). The receptacle
+# collides with everything (3, 3). A part held in the hand (grasp "compliant" or "rigid") is
+# (contype 2, conaffinity 3): it meets the table, the arm and the receptacle like a real part;
+# the hand and finger pads are moved to (4, 5) so that they still meet the table, the arm and the
+# receptacle but not the part they hold (the grasp itself is the mount, not finger contacts). A
+# part squeezed by the fingers (grasp "fingers") is (3, 3) and the gripper keeps robosuite's bits.
+PART_BITS_HELD = (2, 3)
+GRIPPER_BITS_HELD = (4, 5)
+PART_BITS_FINGERS = (3, 3)
+RECEPTACLE_BITS = (3, 3)
 
 
 class PartObject(MujocoXMLObject):

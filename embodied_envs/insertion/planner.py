@@ -7,6 +7,13 @@ TCP pose (proprioception), the wrist force, and estimates of the receptacle pose
 offset (from the handing-over robot). With exact estimates it succeeds; with the default pose
 noise it often lands on the rim, which is what residual RL is for.
 
+While inserting, the planner pushes the way a force-limited cell program does: its axial
+reference moves down at ``insert_speed`` but never leads the tip by more than ``insert_force /
+K`` (``K`` the controller's axial stiffness), so the part follows at that speed where nothing
+resists and is pressed with at most ``insert_force`` where the connector's latch / contact
+springs do (``insert_force=None``: between the connector's peak mating force and the axial
+force limit, see :meth:`InsertionPlanner.insert_force`).
+
 The planner also reports the contact phase: ``0`` free space, ``1`` contact (descend/insert once
 the tip is at the estimated mouth or the wrist force exceeds ``contact_force``).
 """
@@ -42,6 +49,8 @@ class PlannerConfig:
     contact_force: float = 1.0
     lateral_ki: float = 0.3  # per step, on the lateral tip error after the approach
     lateral_i_max: float = 0.002
+    insert_force: float | None = None  # N; None: see InsertionPlanner.insert_force
+    insert_force_share: float = 0.35  # of the way from the mating force to the axial limit
 
 
 def _rotvec(R_to: np.ndarray, R_from: np.ndarray) -> np.ndarray:
@@ -65,16 +74,46 @@ class InsertionPlanner:
         self.phase = "approach"
         self._i_lat = np.zeros(3)
 
+    def insert_force(self) -> float:
+        """The axial force (N) the planner presses with at most while inserting.
+
+        ``cfg.insert_force`` if set; otherwise ``F_m + share (F_lim - F_m)`` with ``F_m`` the
+        connector's peak mating force and ``F_lim`` the axial force limit (``2 F_m + 5 N`` when
+        there is no limit), capped at 95 % of the controller's force bound; without a mating
+        resistance, the force of ``press_depth`` on the controller's stiffness.
+        """
+        env, cfg = self.env, self.cfg
+        if cfg.insert_force is not None:
+            return float(cfg.insert_force)
+        k = self._k_axial()
+        fm = float(getattr(env, "latch_force", 0.0) or 0.0)
+        if fm <= 0.0:
+            return k * cfg.press_depth
+        from embodied_envs.insertion.env import axial_force_limit
+
+        lim = axial_force_limit(env.force_limit)
+        if not np.isfinite(lim):
+            lim = 2.0 * fm + 5.0
+        f = fm + cfg.insert_force_share * (lim - fm)
+        return float(min(f, 0.95 * env.controller.max_force))
+
+    def _k_axial(self) -> float:
+        z = self.R_rec[:, 2] if hasattr(self, "R_rec") else np.array([0.0, 0.0, 1.0])
+        k = self.env.controller.effective_stiffness()[:3]
+        return float(np.abs(z) @ k)
+
     def reset(self) -> None:
         """Start a new episode from the env's current estimates."""
         self.phase = "approach"
         self._i_lat = np.zeros(3)
+        self._ref = None
         env = self.env
         c, s = math.cos(env.receptacle_yaw_estimate), math.sin(env.receptacle_yaw_estimate)
         self.R_rec = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self.seat = env.receptacle_pos_estimate.copy()
         self.off = env.grasp_offset_estimate.copy()
         self.depth = env.geometry.depth
+        self._push = self.insert_force() / self._k_axial()
 
     def _tip_target(self, height_above_mouth: float) -> np.ndarray:
         return self.seat + self.R_rec[:, 2] * (self.depth + height_above_mouth)
@@ -110,9 +149,22 @@ class InsertionPlanner:
 
         tcp_target = target - self.R_rec @ self.off
         dp = tcp_target - tcp
-        n = float(np.linalg.norm(dp))
-        if n > speed:
-            dp *= speed / n
+        if self.phase == "insert":
+            # lateral: as before; axial: a reference moving down at `speed`, at most `push` ahead
+            z = self.R_rec[:, 2]
+            hs = h + self.depth  # estimated tip height above the estimated seat
+            if self._ref is None:
+                self._ref = hs
+            self._ref = max(self._ref - speed, -self._push, hs - self._push)
+            lat = dp - z * (z @ dp)
+            n = float(np.linalg.norm(lat))
+            if n > speed:
+                lat *= speed / n
+            dp = lat + z * (self._ref - hs)
+        else:
+            n = float(np.linalg.norm(dp))
+            if n > speed:
+                dp *= speed / n
         # integral action on the lateral error while aligning in free space: joint friction
         # otherwise leaves a steady offset of ~0.1-0.2 mm, as large as the clearance. Frozen
         # (kept, not grown) in contact, so that the lead-in can still centre the part.

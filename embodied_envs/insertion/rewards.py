@@ -24,6 +24,13 @@ opening (``e = 0``) this is the paper's ``lambda1 (c_a - l_x)`` unchanged.
 
 ``c_a`` and ``c_b`` default to ``d`` (in mm) so the reward is continuous at the mouth: negative
 and rising while approaching, positive and rising while inserting.
+
+The approach distance is capped at ``max_approach_mm`` (300 mm, farther than the part ever
+starts), so the worst step reward is finite: ``lambda1 (c_a - max_approach_mm)``
+(:func:`approach_floor`). A stopped episode (force reflex, Panda joint limit, numerical
+divergence) ends with ``stop_penalty``, by default ``horizon`` times that worst step reward: no
+continuation can return less, so stopping is never worth more than going on (a diverged step
+used to pay 0, more than a step of the approach).
 """
 
 from __future__ import annotations
@@ -42,6 +49,8 @@ class RewardConfig:
     c_b: float | None = None
     force_threshold: float = 10.0
     success_bonus: float = 200.0
+    max_approach_mm: float = 300.0
+    stop_penalty: float | None = None
 
     @classmethod
     def from_kwargs(cls, values: dict | None) -> RewardConfig:
@@ -56,11 +65,21 @@ class RewardConfig:
                 raise ValueError(f"reward_config[{k!r}] must be a number, got {v!r}")
         if values.get("force_threshold", 1.0) is not None and values.get("force_threshold", 1.0) <= 0:
             raise ValueError("reward_config['force_threshold'] must be > 0")
+        if values.get("max_approach_mm", 1.0) is None or values.get("max_approach_mm", 1.0) <= 0:
+            raise ValueError("reward_config['max_approach_mm'] must be > 0")
         return cls(**values)
 
     def as_dict(self) -> dict:
         """Plain dict of the constants."""
         return asdict(self)
+
+
+def approach_floor(cfg: RewardConfig, depth_mm: float) -> float:
+    """The lowest reward a step can pay (the approach case at ``max_approach_mm``), or 0 if higher."""
+    c_a = depth_mm if cfg.c_a is None else cfg.c_a
+    return min(0.0, float(cfg.lambda1 * (c_a - max(cfg.max_approach_mm, depth_mm))),
+               float(cfg.lambda2 * ((depth_mm if cfg.c_b is None else cfg.c_b) - depth_mm)),
+               float(cfg.lambda3 * ((depth_mm if cfg.c_b is None else cfg.c_b) - depth_mm)))
 
 
 def insertion_reward(cfg: RewardConfig, l_x_mm: float, depth_mm: float, force: float,
@@ -76,7 +95,8 @@ def insertion_reward(cfg: RewardConfig, l_x_mm: float, depth_mm: float, force: f
     c_a = depth_mm if cfg.c_a is None else cfg.c_a
     c_b = depth_mm if cfg.c_b is None else cfg.c_b
     if l_x_mm >= depth_mm or outside_mm > 0.0:
-        return float(cfg.lambda1 * (c_a - (max(l_x_mm, depth_mm) + outside_mm))), "approach"
+        l_eff = min(max(l_x_mm, depth_mm) + outside_mm, max(cfg.max_approach_mm, depth_mm))
+        return float(cfg.lambda1 * (c_a - l_eff)), "approach"
     if force > cfg.force_threshold:
         return float(cfg.lambda2 * (c_b - l_x_mm)), "jam"
     return float(cfg.lambda3 * (c_b - l_x_mm)), "insert"

@@ -35,7 +35,7 @@ def trace(env_id: str, algo: str, run: Path, seed: int) -> list[dict]:
             obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             row = {"step": len(steps), "reward": float(reward), "case": info.get("reward_case"),
-                   "success": bool(info["success"])}
+                   "success": bool(info["success"]), "stop_reason": info.get("stop_reason")}
             row.update({f"{k}_mm": 1e3 * float(info[k]) for k in POSE_KEYS if k in info})
             row.update({k: float(info[k]) for k in ("tilt", "inside", "force") if k in info})
             steps.append(row)
@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> None:
                   f"tilt={row.get('tilt', float('nan')):.2f}  inside={bool(row.get('inside'))}  "
                   f"F={row.get('force', float('nan')):.1f}  success={row['success']}")
     total = sum(r["reward"] for r in steps)
-    print(f"return {total:.2f} over {len(steps)} steps, success {steps[-1]['success']}")
+    stop = steps[-1].get("stop_reason")
+    print(f"return {total:.2f} over {len(steps)} steps, success {steps[-1]['success']}"
+          + (f", stopped: {stop}" if stop else ""))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"env": args.env, "algo": args.algo, "run": str(args.run),

@@ -15,7 +15,7 @@ from embodied_envs.insertion.gym_env import InsertionGymEnv
     (dict(render_mode="human"), "render_mode=.*allowed values"),
     (dict(success_detector="yolo"), "success_detector=.*allowed values"),
     (dict(frame_stack=0), "frame_stack"),
-    (dict(stiffness=3), "unknown keyword argument.*stiffness.*allowed"),
+    (dict(stifness=3), "unknown keyword argument.*stifness.*allowed"),
     (dict(grasp="magnet"), "grasp=.*allowed values.*rigid.*fingers"),
     (dict(kp=-1.0), "kp"),
     (dict(kp=(1.0, 2.0)), "kp"),

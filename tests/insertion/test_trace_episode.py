@@ -25,9 +25,12 @@ def test_trace_records_every_step_and_its_return(tmp_path, capsys):
                  "--json", str(out)])  # fmt: skip
     trace = json.loads(out.read_text())
     steps = trace["steps"]
-    assert len(steps) == 200 or steps[-1]["success"]  # the horizon, unless it succeeded
+    # the horizon, unless it succeeded or the arm stopped (force reflex, a joint limit)
+    assert len(steps) == 200 or steps[-1]["success"] or steps[-1]["stop_reason"]
+    assert all(s["stop_reason"] is None for s in steps[:-1])
     assert [s["step"] for s in steps] == list(range(len(steps)))
     assert abs(trace["return"] - sum(s["reward"] for s in steps)) < 1e-9
-    assert {s["case"] for s in steps} <= {"approach", "jam", "insert", "success"}
+    assert {s["case"] for s in steps[:-1]} <= {"approach", "jam", "insert", "success"}
+    assert steps[-1]["case"] in {"approach", "jam", "insert", "success", steps[-1]["stop_reason"]}
     assert all({"l_x_mm", "l_y_mm", "l_z_mm", "inside", "force"} <= set(s) for s in steps)
     assert f"return {trace['return']:.2f}" in capsys.readouterr().out

@@ -246,7 +246,8 @@ def test_rollouts_are_real_and_deterministic(rollouts):
     noisy = collect_planner_rollouts(RJ45, 2, seed=0, env_kwargs=TINY, progress=False,
                                      action_noise=0.5)
     np.testing.assert_array_equal(noisy[1][:101], proprio[:101])
-    assert not np.allclose(noisy[1][101:], proprio[101:])
+    # (the noisy episode may also end early, on a success or a stop: then it differs in length)
+    assert noisy[1].shape != proprio.shape or not np.allclose(noisy[1][101:], proprio[101:])
 
 
 def test_autoencoder_training_reduces_reconstruction_error(rollouts):
