@@ -74,6 +74,18 @@ def confidence_interval(values: np.ndarray, level: float = 0.95, low: float | No
     return {"mean": mean, "std": std, "ci95_low": lo, "ci95_high": hi, "n": n}
 
 
+def quantiles(values: np.ndarray, qs: tuple[float, ...] = (50.0, 95.0)) -> dict[str, float]:
+    """Median and upper percentiles of per-episode values, NaNs dropped: ``{"median", "p95"}``.
+
+    The names are ``"median"`` for 50 and ``"p<q>"`` otherwise (peak forces are summarised by
+    median and p95 over episodes: a mean would let a few hard presses hide among soft ones).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    v = v[~np.isnan(v)]
+    return {("median" if q == 50 else f"p{q:g}"): (float(np.percentile(v, q)) if len(v) else math.nan)
+            for q in qs}  # fmt: skip
+
+
 @torch.no_grad()
 def evaluate_deck(
     policy: DeckPolicy,

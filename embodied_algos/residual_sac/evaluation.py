@@ -1,9 +1,14 @@
-"""Seeded evaluation of insertion policies: success rate, return, mean Q, with intervals.
+"""Seeded evaluation of insertion policies: success rate, return, mean Q, forces, with intervals.
 
 The JSON has the same layout as the deck's (:func:`embodied_algos.evaluation.evaluate_deck`):
 ``algo, env_id, env_kwargs, n_episodes, seed, metrics{name: {mean, std, ci95_low, ci95_high, n}},
 episodes[...]``. Episode ``k`` is reset with seed ``seed + k``, so two policies evaluated with the
 same seed meet the same receptacle poses, grasp offsets, frictions and estimate errors.
+
+Forces: ``reflex`` is the share of episodes the force reflex stopped (``stops`` counts every stop
+reason), ``peak_ext_force`` the episode's peak of the filtered external force the reflex watches
+and ``peak_force`` that of the raw 1 kHz wrist force; both also get ``median`` and ``p95`` over
+episodes. ``force_limit`` records the reflex thresholds the env ran with (``None``: unlimited).
 """
 
 from __future__ import annotations
@@ -20,15 +25,18 @@ import torch as th
 from tqdm.auto import tqdm
 
 import embodied_envs  # noqa: F401  (registers the ids)
-from embodied_algos.evaluation import confidence_interval
+from embodied_algos.evaluation import confidence_interval, quantiles
 
 InsertionPolicy = Callable[[dict[str, np.ndarray]], np.ndarray]
-EPISODE_METRICS = ("success", "return", "steps", "peak_force", "sim_diverged", "mean_q")
+EPISODE_METRICS = ("success", "return", "steps", "peak_force", "sim_diverged", "mean_q", "reflex",
+                   "peak_ext_force")
 #: the range of each metric: its t interval is clipped to it (success also gets a Wilson interval)
 METRIC_RANGES: dict[str, tuple[float | None, float | None]] = {
     "success": (0.0, 1.0), "return": (None, None), "steps": (0.0, None), "peak_force": (0.0, None),
-    "sim_diverged": (0.0, 1.0), "mean_q": (None, None),
+    "sim_diverged": (0.0, 1.0), "mean_q": (None, None), "reflex": (0.0, 1.0), "peak_ext_force": (0.0, None),
 }  # fmt: skip
+#: metrics also summarised by median and p95 over episodes
+FORCE_METRICS = ("peak_force", "peak_ext_force")
 
 
 def planner_policy(obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -101,12 +109,14 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
     else:
         raise ValueError(f"policy must be 'planner', a callable or an SB3 model, got {type(policy).__name__}")
     env = gym.make(env_id, **(env_kwargs or {}))
+    limit = getattr(env.unwrapped.sim, "force_limit", None)
+    force_limit = None if limit is None else [float(x) for x in limit]
     has_critic = model is not None and hasattr(model.policy, "critic")
     episodes = []
     try:
         for k in tqdm(range(n_episodes), desc=f"eval {algo or 'policy'}", disable=not progress):
             obs, _ = env.reset(seed=seed + k)
-            ret, steps, peak, qs, done = 0.0, 0, 0.0, [], False
+            ret, steps, peak, peak_ext, qs, done = 0.0, 0, 0.0, 0.0, [], False
             info: dict[str, Any] = {}
             while not done:
                 if has_critic and hasattr(model, "predict_rl"):  # ResidualSAC: a_t once, then the blend
@@ -121,11 +131,18 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
                 ret += r
                 steps += 1
                 peak = max(peak, float(info.get("peak_force", 0.0)))
+                # the filtered external force the reflex watches (NaN on a diverged step)
+                pe = float(info.get("peak_ext_force_norm", math.nan))
+                if np.isfinite(pe):
+                    peak_ext = max(peak_ext, pe)
                 done = term or trunc
             episodes.append({"success": float(bool(info.get("is_success", False))), "return": ret,
                              "steps": float(steps), "peak_force": peak,
                              "sim_diverged": float(bool(info.get("sim_diverged", False))),
                              "mean_q": float(np.mean(qs)) if qs else math.nan,
+                             "reflex": float(bool(info.get("reflex", False))),
+                             "peak_ext_force": peak_ext if "peak_ext_force_norm" in info else math.nan,
+                             "stop_reason": info.get("stop_reason"),
                              "final": final_state(env)})
     finally:
         env.close()
@@ -133,8 +150,12 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
     metrics = {name: confidence_interval(np.array([e[name] for e in episodes]), 0.95, *METRIC_RANGES[name])
                for name in EPISODE_METRICS}  # fmt: skip
     metrics["success"]["wilson95_low"], metrics["success"]["wilson95_high"] = wilson_interval(successes, n_episodes)
+    for name in FORCE_METRICS:
+        metrics[name].update(quantiles(np.array([e[name] for e in episodes])))
+    stops = [e["stop_reason"] for e in episodes if e["stop_reason"]]
     result = {"algo": algo, "env_id": env_id, "env_kwargs": env_kwargs or {}, "n_episodes": n_episodes,
-              "seed": seed, "metrics": metrics, "episodes": episodes}
+              "seed": seed, "force_limit": force_limit, "metrics": metrics,
+              "stops": {r: stops.count(r) for r in sorted(set(stops))}, "episodes": episodes}
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=2))

@@ -8,6 +8,9 @@ One row per ``benchmarks/results/insertion_learning_*.json``: the seeded evaluat
 the mean and Student-t 95 % interval over seeds. ``--best-vs-last DIR`` instead sets the grid's
 best-model evaluations (``results/insertion/cells``) beside the last models' evaluations in DIR
 (``<cell_id>.json``, written by ``embodied eval --model last``) on the same episodes.
+``--evals DIR`` tables the ``embodied eval`` JSONs in DIR; evaluations run under a force limit
+(issue 39) get the reflex-stop rate and the peak force's median / p95 beside success
+(``--force-columns`` adds them for older evaluations too, from their raw wrist-force peaks).
 """
 
 from __future__ import annotations
@@ -20,13 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from embodied_algos.evaluation import confidence_interval
+from embodied_algos.evaluation import confidence_interval, quantiles
 
 _SEED_TAG = re.compile(r"_seed\d+$")
 
 
 def _whole(x: float) -> str:
-    """``x`` rounded to a whole number, without the "-0" that ``f"{-0.15:.0f}"`` prints."""
+    """``x`` rounded to a whole number, without the "-0" that ``f"{-0.15:.0f}"`` prints ("—" for NaN:
+    a policy without a critic has no mean Q)."""
+    if x != x:
+        return "—"
     return "0" if round(x) == 0 else f"{x:.0f}"
 
 
@@ -109,18 +115,43 @@ def seed_table(results: str | Path = "benchmarks/results", at_minutes: float = 2
     return "\n".join(lines) + "\n"
 
 
-def eval_table(results: str | Path = "results/insertion_eval") -> str:
-    """Markdown table of the ``embodied eval`` JSONs in ``results`` (``<env>__<label>__<n>eps.json``)."""
-    lines = ["| env | policy | episodes (seeds) | success [95 % Wilson] | return | mean Q | mean peak force |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    for path in sorted(Path(results).glob("*__*__*.json")):
-        d = json.loads(path.read_text())
+def _force_cells(d: dict) -> str:
+    """Reflex-stop rate and peak force median / p95 of one eval JSON (issue 39's columns)."""
+    m = d["metrics"]
+    limited = d.get("force_limit") is not None and "reflex" in m
+    reflex = f"{100 * m['reflex']['mean']:.1f} %" if limited else "— (no limit)"
+    name = "peak_ext_force" if "peak_ext_force" in m and np.isfinite(m["peak_ext_force"]["mean"]) else "peak_force"
+    peaks = m[name] if "median" in m[name] else quantiles(np.array([e[name] for e in d["episodes"]]))
+    unit = "N" if name == "peak_ext_force" else "N (raw)"
+    return f" {reflex} | {peaks['median']:.0f} / {peaks['p95']:.0f} {unit} |"
+
+
+def eval_table(results: str | Path = "results/insertion_eval", force_columns: bool | None = None) -> str:
+    """Markdown table of the ``embodied eval`` JSONs in ``results`` (``<env>__<label>__<n>eps.json``).
+
+    ``force_columns``: add the reflex-stop rate and the peak force's median / p95 over episodes
+    (the filtered external force the reflex watches; for evaluations from before the force limit,
+    the raw wrist force, marked "raw", and "no limit" for the reflex). ``None`` (default) adds them
+    when any JSON in ``results`` was evaluated with a force limit.
+    """
+    paths = sorted(Path(results).glob("*__*__*.json"))
+    data = [json.loads(p.read_text()) for p in paths]
+    if force_columns is None:
+        force_columns = any(d.get("force_limit") is not None for d in data)
+    head = "| env | policy | episodes (seeds) | success [95 % Wilson] | return | mean Q | mean peak force |"
+    if force_columns:
+        head += " reflex stops | peak force median / p95 |"
+    lines = [head, "|" + " --- |" * (head.count("|") - 1)]
+    for path, d in zip(paths, data):
         env, label, _ = path.stem.split("__")
         m = d["metrics"]
         s = m["success"]
-        lines.append(f"| {env} | {label} | {d['n_episodes']} ({d['seed']}-{d['seed'] + d['n_episodes'] - 1}) | "
-                     f"{100 * s['mean']:.1f} % [{100 * s['wilson95_low']:.1f}, {100 * s['wilson95_high']:.1f}] | "
-                     f"{_whole(m['return']['mean'])} | {_whole(m['mean_q']['mean'])} | {m['peak_force']['mean']:.0f} N |")
+        row = (f"| {env} | {label} | {d['n_episodes']} ({d['seed']}-{d['seed'] + d['n_episodes'] - 1}) | "
+               f"{100 * s['mean']:.1f} % [{100 * s['wilson95_low']:.1f}, {100 * s['wilson95_high']:.1f}] | "
+               f"{_whole(m['return']['mean'])} | {_whole(m['mean_q']['mean'])} | {m['peak_force']['mean']:.0f} N |")
+        if force_columns:
+            row += _force_cells(d)
+        lines.append(row)
     return "\n".join(lines) + "\n"
 
 
@@ -153,6 +184,9 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="also write the table to this file")
     parser.add_argument("--evals", default=None, metavar="DIR",
                         help="instead: the table of the `embodied eval` JSONs in DIR (results/insertion_eval)")
+    parser.add_argument("--force-columns", action="store_true", default=None,
+                        help="with --evals: add the reflex-stop rate and peak force median / p95 columns "
+                             "(added anyway when an evaluation ran with a force limit)")
     parser.add_argument("--over-seeds", action="store_true",
                         help="instead: one row per method, mean and 95 %% interval over its seeds")
     parser.add_argument("--best-vs-last", default=None, metavar="DIR",
@@ -161,7 +195,7 @@ def main() -> None:
     if args.best_vs_last:
         table = best_vs_last_table(last=args.best_vs_last)
     elif args.evals:
-        table = eval_table(args.evals)
+        table = eval_table(args.evals, force_columns=args.force_columns)
     elif args.over_seeds:
         table = seed_table(args.results, args.at_minutes or 20.0)
     else:

@@ -122,3 +122,49 @@ def test_torch_optimizer_after_rendering_does_not_crash(tmp_path):
                          timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "ok" in res.stdout
+
+
+def test_newest_stereo_frame_is_the_current_render_and_the_stack_is_oldest_first():
+    env = gym.make(ENV_IDS["rj45"], obs_mode="pixels")
+    try:
+        obs, _ = env.reset(seed=0)
+        frames = []
+        for _ in range(3):
+            obs, *_ = env.step(obs["plan_action"])
+            frames.append(obs["stereo"][:, -1].copy())
+        now = env.unwrapped.renderer.render()
+        np.testing.assert_array_equal(obs["stereo"][:, -1], now)
+        # the previous steps' newest frames are the next-to-last ones, in time order
+        np.testing.assert_array_equal(obs["stereo"][:, -2], frames[-2])
+        np.testing.assert_array_equal(obs["stereo"][:, -3], frames[-3])
+        assert not np.array_equal(obs["stereo"][:, -1], obs["stereo"][:, -3])
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_state_pose_estimate_is_what_the_planner_knows(noise):
+    kw = {} if noise else dict(pose_noise=(0.0, 0.0), grasp_noise=0.0)
+    exact = gym.make(ENV_IDS["sfp"], obs_mode="state", **kw)
+    est = gym.make(ENV_IDS["sfp"], obs_mode="state", state_pose="estimate", **kw)
+    try:
+        o1, _ = exact.reset(seed=5)
+        o2, _ = est.reset(seed=5)
+        for _ in range(3):
+            o1, *_ = exact.step(o1["plan_action"])
+            o2, *_ = est.step(o2["plan_action"])
+        planner = est.unwrapped.planner
+        sim = est.unwrapped.sim
+        d = sim._d
+        tip_est = d.site_xpos[sim._tcp_site] + d.site_xmat[sim._tcp_site].reshape(3, 3) @ planner.off
+        rel = planner.R_rec.T @ (tip_est - planner.seat)
+        np.testing.assert_allclose(o2["pose"][:3], rel, atol=1e-6)  # the planner's estimate
+        gap = np.abs(o2["pose"][:3] - o1["pose"][:3])
+        if noise:  # the estimate errs by the drawn pose / grasp noise (~1.5 mm / 0.5 mm std)
+            assert gap.max() > 1e-4
+            assert gap.max() < 0.01
+        else:
+            assert gap.max() < 1e-4 and np.abs(o2["pose"][3:] - o1["pose"][3:]).max() < 2e-3
+    finally:
+        exact.close()
+        est.close()
