@@ -49,6 +49,7 @@ class EDPFConfig:
     learning_rate: float = 3e-4
     max_grad_norm: float = 0.5
     normalize_advantage: bool = True  # per-minibatch advantage normalisation
+    value_norm: bool = True  # critics learn normalised returns (MAPPO's value normalisation; trainer.ValueNorm)
     beta_p: float = 1.0
     beta_v: float = 0.5
     beta_i: float = 0.0  # L_valid weight; >0 suppresses rarely-valid actions (load/unload), see docs
@@ -100,8 +101,9 @@ class EDPFConfig:
             not is_int(self.torch_threads) or self.torch_threads < 1
         ):
             raise ConfigError(f"torch_threads must be a positive integer or null, got {self.torch_threads!r}")
-        if not isinstance(self.normalize_advantage, bool):
-            raise ConfigError(f"normalize_advantage must be true or false, got {self.normalize_advantage!r}")
+        for k in ("normalize_advantage", "value_norm"):
+            if not isinstance(getattr(self, k), bool):
+                raise ConfigError(f"{k} must be true or false, got {getattr(self, k)!r}")
         if self.shared_reward not in ("team", "agent"):
             raise ConfigError(f"shared_reward={self.shared_reward!r}; allowed: team, agent")
         if self.w2 not in ("logits", "exact"):

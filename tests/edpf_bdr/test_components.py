@@ -384,3 +384,21 @@ def test_an_env_kwarg_that_the_config_owns_is_a_conflict_not_an_override():
     # the same value twice is one setting, and the hyperparameter alone is the way to change it
     assert build_config(None, deck, {}, {"frame_stack": 4}).frame_stack == 4
     assert build_config(None, deck, {"frame_stack": 2}, {"frame_stack": 2}).frame_stack == 2
+
+
+def test_value_norm_standardises_returns_and_inverts():
+    from embodied_algos.edpf_bdr.trainer import ValueNorm
+
+    norm = ValueNorm(beta=0.9)
+    assert norm.stats == (0.0, 1.0)  # the identity before any update (value_norm: false stays here)
+    g = torch.Generator().manual_seed(0)
+    returns = -10.0 + 0.5 * torch.randn(4096, generator=g)
+    norm.update(returns)  # debiased: one update gives the batch's own statistics
+    mean, std = norm.stats
+    assert mean == pytest.approx(float(returns.mean()), abs=1e-6)
+    assert std == pytest.approx(float(returns.std(unbiased=False)), rel=1e-4)
+    z = norm.normalize(returns)
+    assert float(z.mean()) == pytest.approx(0.0, abs=1e-5) and float(z.std()) == pytest.approx(1.0, rel=1e-3)
+    assert torch.allclose(norm.denormalize(z), returns, atol=1e-5)
+    norm.update(returns + 2.0)  # the EMA moves towards the new batch
+    assert mean < norm.stats[0] < mean + 2.0
