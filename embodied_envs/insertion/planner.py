@@ -37,6 +37,7 @@ class PlannerConfig:
     approach_height: float = 0.02
     align_height: float = 0.003
     approach_speed: float = 0.01  # m per policy step
+    approach_gain: float = 0.3  # approach: at most this share of the remaining distance per step
     align_speed: float = 0.002
     descend_speed: float = 0.001
     insert_speed: float = 0.001
@@ -163,6 +164,10 @@ class InsertionPlanner:
             dp = lat + z * (self._ref - hs)
         else:
             n = float(np.linalg.norm(dp))
+            if self.phase == "approach":
+                # slow down on the way in: the arm (10-18 kg on a bounded 30 N impedance force)
+                # cannot stop a 0.2 m/s approach within the last 20 mm
+                speed = min(speed, cfg.approach_gain * n)
             if n > speed:
                 dp *= speed / n
         # integral action on the lateral error while aligning in free space: joint friction

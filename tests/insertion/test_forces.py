@@ -249,20 +249,29 @@ def test_compliant_grasp_deflects_by_force_over_stiffness():
 
 
 @pytest.mark.parametrize("task", sorted(ENV_IDS))
-def test_compliant_grasp_keeps_touches_near_the_quasi_static_force(task):
-    """Exact-pose planner: the raw 1 kHz wrist force peaks near the mating force, while the
-    rigid weld (the old default) puts the arm's inertia behind the touch."""
+def test_compliant_grasp_keeps_the_planner_near_the_quasi_static_force(task):
+    """Exact-pose planner: the raw 1 kHz wrist force peaks at the mating force, no impact spike."""
+    env = InsertionGymEnv(task=task, obs_mode="state", **EXACT)
+    try:
+        infos, _, _ = _planner_episode(env)
+        assert infos[-1]["is_success"]
+        assert env.sim.episode_peak_force < 1.1 * CURVES[task].default_peak
+    finally:
+        env.close()
+
+
+def test_compliant_grasp_softens_an_impact_the_rigid_weld_does_not():
+    """Hitting the table at full speed: the rigid weld puts the arm's inertia behind the touch."""
     peaks = {}
     for grasp in ("compliant", "rigid"):
-        env = InsertionGymEnv(task=task, obs_mode="state", grasp=grasp, force_limit=None, **EXACT)
+        env = gym.make(ENV_IDS["rj45"], obs_mode="state", grasp=grasp, force_limit=None)
         try:
-            infos, _, _ = _planner_episode(env)
-            assert infos[-1]["is_success"]
-            peaks[grasp] = env.sim.episode_peak_force
+            infos = _press_down(env, 12, offset=(0.03, 0.0))
+            peaks[grasp] = max(i["peak_force"] for *_, i in infos)
         finally:
             env.close()
-    assert peaks["compliant"] < 1.3 * CURVES[task].default_peak
-    assert peaks["rigid"] > peaks["compliant"]
+    assert peaks["rigid"] > 200.0
+    assert peaks["compliant"] < 0.4 * peaks["rigid"]
 
 
 # ---------------------------------------------------------------- solid contact
