@@ -604,6 +604,7 @@ class InsertionEnv(ManipulationEnv):
         # the receptacle is fixed for the episode: its frame, for the connector force
         self._seat_pos = d.site_xpos[self._seat_site].copy()
         self._seat_RT = d.site_xmat[self._seat_site].reshape(3, 3).T.copy()
+        self._seat_axis = tuple(float(x) for x in self._seat_RT[2])
         self._conn_lx = None
         self._conn_on = False
         self._conn_force = 0.0
@@ -686,11 +687,12 @@ class InsertionEnv(ManipulationEnv):
             return
         f = conn.force(lx, (prev - lx) / self.physics_dt)
         self._conn_force = f
-        fvec = self._seat_RT[2] * f  # along the receptacle axis (+ = out of the mouth)
-        arm = d.site_xpos[self._tip_site] - d.xipos[self._part_body]
-        xf = d.xfrc_applied[self._part_body]
-        xf[:3] = fvec
-        xf[3:] = np.cross(arm, fvec)
+        ax, ay, az = self._seat_axis
+        fx, fy, fz = ax * f, ay * f, az * f  # along the receptacle axis (+ = out of the mouth)
+        tip, com = d.site_xpos[self._tip_site], d.xipos[self._part_body]
+        rx, ry, rz = tip[0] - com[0], tip[1] - com[1], tip[2] - com[2]
+        # the force acts at the tip: its moment about the part's centre of mass (r x f)
+        d.xfrc_applied[self._part_body] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
         self._conn_on = True
 
     def _run_period(self, action: np.ndarray | None, n: int | None = None,
