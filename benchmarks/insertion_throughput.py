@@ -9,8 +9,9 @@ Measures, on this machine:
 * ``<task>_pixels``: the same with both 84x84 wrist cameras rendered every step;
 * the frame cost: milliseconds to render the stereo pair.
 
-Prints a table with the ratio to Lift and writes JSON. ``--profile`` adds a cProfile summary of
-the state-mode loop.
+Prints a table with the ratio to Lift and writes JSON, in wall-clock steps/s and in steps per
+CPU-second of this process (the latter is robust to other processes sharing the cores; on an idle
+machine the two agree). ``--profile`` adds a cProfile summary of the state-mode loop.
 
     python benchmarks/insertion_throughput.py
 """
@@ -56,11 +57,11 @@ def bench_lift(steps: int, warmup: int, seed: int = 0) -> dict:
         acts = rng.uniform(-0.3, 0.3, (steps + warmup, len(low)))
         for a in acts[:warmup]:
             env.step(a)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for a in acts[warmup:]:
             env.step(a)
-        dt = time.perf_counter() - t0
-        res = {"steps_per_s": steps / dt, "physics_dt": env.model_timestep,
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+        res = {"steps_per_s": steps / dt, "cpu_steps_per_s": steps / cpu, "physics_dt": env.model_timestep,
                "model_opt_timestep": float(env.sim.model.opt.timestep),
                "substeps": int(round(env.control_timestep / env.model_timestep)),
                "controller": type(ctrl).__name__, "controller_name": getattr(ctrl, "name", "")}
@@ -86,11 +87,12 @@ def bench_insertion(task: str, obs_mode: str, steps: int, warmup: int, seed: int
 
     loop(warmup)
     resets = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     loop(steps)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     sim = env.unwrapped.sim
-    res = {"steps_per_s": steps / dt, "resets": resets, "physics_dt": sim.physics_dt,
+    res = {"steps_per_s": steps / dt, "cpu_steps_per_s": steps / cpu, "resets": resets,
+           "physics_dt": sim.physics_dt,
            "substeps": sim.n_substeps}
     env.close()
     return res
@@ -148,22 +150,31 @@ def main() -> None:
     lift2 = bench_lift(args.steps, args.warmup)  # Lift again: bracket the run against drift
     rows["lift_repeat"] = lift2
     base = 0.5 * (lift["steps_per_s"] + lift2["steps_per_s"])
+    cpu_base = 0.5 * (lift["cpu_steps_per_s"] + lift2["cpu_steps_per_s"])
     for v in rows.values():
         v["ratio_to_lift"] = v["steps_per_s"] / base
+        v["cpu_ratio_to_lift"] = v["cpu_steps_per_s"] / cpu_base
 
-    print(f"{'env':14} {'steps/s':>9} {'x Lift':>7}")
+    # wall-clock rates, and rates per CPU-second of this process (robust to other processes
+    # sharing the cores; on an idle machine the two agree)
+    print(f"{'env':14} {'steps/s':>9} {'x Lift':>7} {'cpu steps/s':>12} {'x Lift':>7}")
     for k, v in rows.items():
-        print(f"{k:14} {v['steps_per_s']:9.1f} {v['ratio_to_lift']:7.2f}")
+        print(f"{k:14} {v['steps_per_s']:9.1f} {v['ratio_to_lift']:7.2f} {v['cpu_steps_per_s']:12.1f} "
+              f"{v['cpu_ratio_to_lift']:7.2f}")
     for task, f in frames.items():
         print(f"{task} frame cost: {f['stereo_pair_ms']:.2f} ms per stereo pair "
               f"({f['per_camera_ms']:.2f} ms per 84x84 camera)")
     targets = {f"{t}_state_ge_1.5x_lift": rows[f"{t}_state"]["ratio_to_lift"] >= 1.5
                for t in args.tasks}
+    targets.update({f"{t}_state_ge_1.5x_lift_cpu": rows[f"{t}_state"]["cpu_ratio_to_lift"] >= 1.5
+                    for t in args.tasks})
     targets.update({f"{t}_pixels_ge_40_steps_per_s": rows[f"{t}_pixels"]["steps_per_s"] >= 40
                     for t in args.tasks})
     print("targets:", targets)
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
     result = {"machine": platform.platform(), "cpus": os.cpu_count(), "steps": args.steps,
-              "lift_baseline_steps_per_s": base, "envs": rows, "frames": frames,
+              "load_average_at_end": load, "lift_baseline_steps_per_s": base,
+              "lift_baseline_cpu_steps_per_s": cpu_base, "envs": rows, "frames": frames,
               "targets_met": targets}
     if args.profile:
         prof = profile_state(args.tasks[0], 200)
