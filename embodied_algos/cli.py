@@ -17,6 +17,8 @@ Subcommands (flags follow rl_zoo3's spelling)::
     embodied sweep --conf-file experiments/NAME.yml [--address ADDR] [--max-concurrent K] [--resume]
                    [--only AXIS=LABEL[,LABEL]] [--dry-run]
     embodied report results/NAME
+    embodied robot-server --task RJ45|SFP --port P [--env-kwargs k:v ...] [--deadline-us 500] [--rt-priority N]
+    embodied deploy --algo residual_sac|sac|planner [--folder RUN_DIR] --host H --port P [--episodes K]
 
 ``rollout`` runs a scripted (heuristic, planner) or random policy, prints the episode metrics and
 writes a GIF/MP4.
@@ -193,6 +195,35 @@ def _build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="markdown tables and PNG plots of a sweep's results")
     rp.add_argument("folder", help="results/<sweep name>")
     rp.set_defaults(func=cmd_report)
+    rs = sub.add_parser("robot-server", help="the simulator as a robot behind a 1 kHz UDP link (docs/deployment.md)")
+    rs.add_argument("--task", required=True, help="RJ45 or SFP")
+    rs.add_argument("--port", required=True, help="UDP port (0: any free one, printed)")
+    rs.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    rs.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE",
+                    help="the simulator's kwargs (those of the policy's training env)")
+    rs.add_argument("--deadline-us", type=float, default=500.0, help="a command must arrive within this of its state")
+    rs.add_argument("--miss-limit", type=positive_int, default=20, help="missed cycles in a row that stop the robot")
+    rs.add_argument("--rt-priority", type=int, default=80, metavar="N",
+                    help="run SCHED_FIFO at priority N where permitted (default 80; 0: normal priority)")
+    rs.add_argument("--stats-out", default=None, help="write the timing figures (JSON) here on exit")
+    rs.add_argument("--event-log", default=None, help="append every safety event here (JSON lines)")
+    rs.add_argument("--duration-s", type=float, default=None, help="exit after this many seconds")
+    rs.set_defaults(func=cmd_robot_server)
+    dp = sub.add_parser("deploy", help="evaluate a policy through the robot link (docs/deployment.md)")
+    dp.add_argument("--algo", required=True, choices=("residual_sac", "sac", "planner"))
+    dp.add_argument("--folder", default=None, help="the run folder (not for the planner)")
+    dp.add_argument("--host", default="127.0.0.1")
+    dp.add_argument("--port", required=True)
+    dp.add_argument("--episodes", type=positive_int, default=10)
+    dp.add_argument("--seed", type=int, default=10_000)
+    dp.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+    dp.add_argument("--model", default="best", choices=("best", "last"))
+    dp.add_argument("--stochastic", action="store_true")
+    dp.add_argument("--rt-priority", type=int, default=80, metavar="N",
+                    help="run the 1 kHz controller thread SCHED_FIFO at priority N where permitted (0: normal)")
+    dp.add_argument("--json", default=None, help="output JSON (default <folder>/deploy.json)")
+    dp.add_argument("--no-progress", action="store_true")
+    dp.set_defaults(func=cmd_deploy)
     for name in ZOO_SCRIPTS:
         sub.add_parser(name, add_help=False, help=f"rl_zoo3's {ZOO_SCRIPTS[name]} (all of its flags)")
     return parser
@@ -345,6 +376,45 @@ def cmd_report(args: argparse.Namespace) -> int:
     from embodied_algos.sweep.report import write_report
 
     print(f"wrote {write_report(args.folder)}")
+    return 0
+
+
+def cmd_robot_server(args: argparse.Namespace) -> int:
+    """``embodied robot-server``: serve the simulated robot until SIGINT / SIGTERM."""
+    from embodied_algos.rtlink.config import task_name
+    from embodied_algos.rtlink.server import serve_main
+
+    task = task_name(args.task)
+    try:
+        port = int(args.port)
+    except ValueError:
+        raise UsageError(f"--port must be an integer in 0..65535, got {args.port!r}") from None
+    return serve_main(task, port, host=args.host, env_kwargs=parse_kv_pairs(args.env_kwargs),
+                      deadline_us=args.deadline_us, miss_limit=args.miss_limit, rt_priority=args.rt_priority,
+                      stats_out=args.stats_out, event_log=args.event_log, duration_s=args.duration_s)
+
+
+def cmd_deploy(args: argparse.Namespace) -> int:
+    """``embodied deploy``: ``embodied eval`` through the robot link, plus its timing figures."""
+    from embodied_algos.rtlink.deploy import deploy
+    from embodied_algos.rtlink.protocol import LinkError
+
+    try:
+        result = deploy(args.algo, args.host, args.port, folder=args.folder, episodes=args.episodes,
+                        seed=args.seed, stochastic=args.stochastic, model=args.model,
+                        env_kwargs=parse_kv_pairs(args.env_kwargs), out=Path(args.json) if args.json else True,
+                        rt_priority=args.rt_priority, progress=not args.no_progress)
+    except LinkError as err:
+        print(f"embodied deploy: link failed: {err}", file=sys.stderr)
+        return 1
+    for line in api.summary_lines(result):
+        print(line)
+    link = result["link"]
+    rtt = link["rtt_as_measured_by_server"]
+    print(f"{'link':>12}: {link['answered_share'] * 100:.2f} % of {link['cycles']} cycles answered in time, "
+          f"RTT p50 {rtt.get('p50', float('nan')):.0f} us / p99 {rtt.get('p99', float('nan')):.0f} us, "
+          f"{len(link['stops'])} safety stop(s)")
+    print(f"wrote {result['path']}")
     return 0
 
 
