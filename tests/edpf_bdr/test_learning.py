@@ -1,4 +1,4 @@
-"""A short real training: EDPF-BDR must learn well beyond the random policy (2 robots, small)."""
+"""A short real training: EDPF-BDR must learn well beyond the random policy (2 robots, carrier)."""
 
 from __future__ import annotations
 
@@ -38,4 +38,6 @@ def test_edpf_bdr_learns_beyond_random(tmp_path):
     rand = evaluate_deck(random_valid, env_kwargs, n_episodes=16, seed=123)["metrics"]["success_rate"]["mean"]
     print(f"success after {FRAMES} frames: trained {ours:.3f}, random {rand:.3f}")
     assert np.isfinite(ours) and np.isfinite(rand)
-    assert ours > rand + 0.1, f"trained {ours:.3f} vs random {rand:.3f}"
+    # measured on the corrected deck (carrier, value normalisation): trained 0.254, random 0.039;
+    # before the fixes a leaking deck let a policy that learned nothing pass a 0.1 margin
+    assert ours > rand + 0.15, f"trained {ours:.3f} vs random {rand:.3f}"
