@@ -389,6 +389,15 @@ def test_pushing_against_a_stop_gives_a_steady_bounded_force():
         fz = np.abs(np.array(sim.substep_log)[:, 7])  # filtered axial force, every substep
         assert fz.min() > 0.8 * fz.max()  # steady, not a sawtooth
         assert fz.mean() == pytest.approx(sim.max_force, rel=0.25)
+        # a partial push: the setpoint stays 6 mm ahead, K x 6 mm = 18 N, steadily (restarting
+        # the setpoint at the measured pose would ramp it, with the damping's feed-forward on top)
+        sim.substep_log = []
+        for _ in range(10):
+            env.step(np.array([0, 0, -0.6, 0, 0, 0], np.float32))
+        fz = np.abs(np.array(sim.substep_log)[350:, 7])  # the last three periods
+        assert fz.min() > 0.8 * fz.max()
+        # (a few N above K x 6 mm: in contact the posture term's torque is not force-free)
+        assert fz.mean() == pytest.approx(0.6 * sim.action_scale[0] * sim.stiffness[2], rel=0.35)
     finally:
         env.close()
 
