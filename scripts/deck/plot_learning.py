@@ -1,0 +1,78 @@
+"""Deck learning curves (success over training minutes and frames) as one PNG per deck and N.
+
+Reads the JSON files that ``benchmarks/edpf_learning.py`` writes (default: every
+``benchmarks/results/deck_learning/**/*.json``) and draws, for each (deck, N), the evaluated
+success of every run against training minutes and against frames, sampled (solid) and greedy
+(dashed), with the 95 % interval of the sampled points shaded and the paper's 95.0 % as a line.
+A run's label is its file name, so exploratory variants are told apart from the defaults.
+
+    python scripts/deck/plot_learning.py   # -> docs/figures/deck_learning_<deck>_n<N>.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load(paths: list[Path]) -> dict[tuple[str, int], list[tuple[str, dict]]]:
+    """Runs grouped by (deck, N), each with its label (the file's stem)."""
+    groups: dict[tuple[str, int], list[tuple[str, dict]]] = defaultdict(list)
+    for path in sorted(paths):
+        run = json.loads(path.read_text())
+        if not run.get("curve"):
+            continue
+        kw = run.get("env_kwargs", {})
+        groups[(kw.get("layout", "carrier"), int(kw.get("num_agents", 4)))].append((path.stem, run))
+    return groups
+
+
+def plot(deck: str, n: int, runs: list[tuple[str, dict]], out: Path) -> Path:
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    for k, (label, run) in enumerate(runs):
+        colour = f"C{k % 10}"
+        curve = run["curve"]
+        for ax, x_key, scale in ((axes[0], "minutes", 1.0), (axes[1], "frames", 1e-3)):
+            x = [p[x_key] * scale for p in curve]
+            s = [p["sampled"]["success_rate"] for p in curve]
+            ax.plot(x, [v["mean"] for v in s], color=colour, label=label if ax is axes[0] else None)
+            ax.fill_between(x, [v["ci95_low"] for v in s], [v["ci95_high"] for v in s], color=colour, alpha=0.15)
+            if all("greedy" in p for p in curve):
+                ax.plot(x, [p["greedy"]["success_rate"]["mean"] for p in curve], color=colour, ls="--", lw=1)
+    for ax, xlabel in ((axes[0], "training minutes (one core; evaluations not counted)"),
+                       (axes[1], "training frames (thousands of deck-steps)")):  # fmt: skip
+        ax.axhline(0.95, color="grey", ls=":", lw=1)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("success rate (20 episodes; solid sampled, dashed greedy)")
+    axes[0].set_ylim(0, 1.02)
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"Deck learning, {deck}, N = {n} (dotted: the paper's 95.0 %)")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("paths", nargs="*", type=Path, help="JSON files (default: benchmarks/results/deck_learning)")
+    parser.add_argument("--out-dir", type=Path, default=ROOT / "docs" / "figures")
+    args = parser.parse_args()
+    paths = args.paths or list((ROOT / "benchmarks" / "results" / "deck_learning").rglob("*.json"))
+    for (deck, n), runs in sorted(load(paths).items()):
+        print(f"wrote {plot(deck, n, runs, args.out_dir / f'deck_learning_{deck}_n{n}.png')}")
+
+
+if __name__ == "__main__":
+    main()
