@@ -12,11 +12,12 @@ physics, so that any policy, and the project's own evaluation loop
   its MuJoCo model is the robot model (kinematics, Jacobian, mass matrix, gravity / Coriolis, as
   libfranka's model library gives them), its planner and observation code build the
   observation from the received state;
-* a controller thread, started for each episode, which answers every state within the cycle:
-  it copies the measured joint positions and velocities into its own copy of the mirror's data,
-  runs the project's :class:`~embodied_envs.insertion.controller.TaskSpaceImpedance` on it with
-  the setpoint interpolated linearly over the policy period (``s = (k + 1) / n`` at substep
-  ``k``, as in-process) and sends the torque;
+* a control process (:class:`ControlProcess`, forked from the policy's process once the mirror is
+  built, so that the two share no interpreter lock) which owns the socket and answers every
+  state within the cycle: it copies the measured joint positions and velocities into its copy of
+  the mirror, runs the project's :class:`~embodied_envs.insertion.controller.TaskSpaceImpedance`
+  on it with the setpoint interpolated linearly over the policy period (``s = (k + 1) / n`` at
+  substep ``k``, as in-process) and sends the torque;
 * the policy (the caller of :meth:`LinkGymEnv.step`, 20 Hz) hands a new goal over at each period
   boundary. The boundary state itself is answered at once with the previous goal held
   (``s = 1``) -- the policy never sits in the 1 ms path -- and the new period starts with the
@@ -35,8 +36,6 @@ import math
 import random
 import select
 import socket
-import sys
-import threading
 import time
 from typing import Any
 
@@ -45,7 +44,13 @@ import numpy as np
 
 from embodied_algos.rtlink import protocol as P
 from embodied_algos.rtlink.protocol import LinkError
-from embodied_algos.rtlink.timing import DEFAULT_RT_PRIORITY, Series, summary, tune_process
+from embodied_algos.rtlink.timing import (
+    DEFAULT_RT_PRIORITY,
+    Series,
+    normal_priority,
+    summary,
+    tune_process,
+)
 
 log = logging.getLogger("embodied.deploy")
 
@@ -77,7 +82,6 @@ class LinkClient:
         self.state: np.ndarray | None = None  # the newest state received
         self.state_ns = 0
         self._replies: list[np.ndarray] = []
-        self.lock = threading.Lock()
         # what the controller loop measures
         self.compute_us = Series()
         self.interarrival_us = Series()
@@ -94,8 +98,9 @@ class LinkClient:
     # ------------------------------------------------------------------ packets
     def _send(self, rec: np.ndarray) -> None:
         self.seq += 1
+        self.last_datagram = P.encode(rec, self.session, self.seq, time.monotonic_ns())
         try:
-            self.sock.send(P.encode(rec, self.session, self.seq, time.monotonic_ns()))
+            self.sock.send(self.last_datagram)
         except OSError:  # the server's port is closed (ICMP): the stream will tell
             pass
 
@@ -186,6 +191,7 @@ class LinkClient:
         rec["nonce"] = random.randrange(1, 2**32)
         rec["digest"] = digest
         self.session = 0
+        busy = False
         end = time.monotonic() + self.connect_timeout_s
         while time.monotonic() < end:
             self._send(rec)
@@ -206,13 +212,16 @@ class LinkClient:
                     continue
                 if int(w["type"]) != P.WELCOME:
                     continue
-                if int(w["status"]) == P.BUSY:
-                    raise LinkError(f"the robot server at {self.host}:{self.port} serves another client")
+                if int(w["status"]) == P.BUSY:  # maybe a client that just died: its session lapses in 1 s
+                    busy = True
+                    continue
                 self.session = int(w["session"])
                 self.window.reset()
                 self.window.check(int(w["seq"]))
                 self.welcome = w.copy()
                 return self.welcome
+        if busy:
+            raise LinkError(f"the robot server at {self.host}:{self.port} serves another client")
         raise LinkError(f"no robot server answered at {self.host}:{self.port} within {self.connect_timeout_s:g} s")
 
     def start(self, seed: int | None) -> np.ndarray:
@@ -289,6 +298,21 @@ class LinkClient:
         }
 
 
+def mirror_for_control(m: mujoco.MjModel, d: mujoco.MjData, arm_qpos: np.ndarray, arm_dof: np.ndarray,
+                       q: np.ndarray, dq: np.ndarray) -> None:
+    """The measured arm joint state into ``d``, with just what the impedance controller reads:
+    kinematics (TCP pose, Jacobian), the factored mass matrix and gravity / Coriolis -- a third of
+    ``mj_step1``'s time (no collision detection); a test checks the torque equals ``mj_step1``'s."""
+    d.qpos[arm_qpos] = q
+    d.qvel[arm_dof] = dq
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    mujoco.mj_crb(m, d)
+    mujoco.mj_factorM(m, d)
+    mujoco.mj_comVel(m, d)
+    mujoco.mj_rne(m, d, 0, d.qfrc_bias)
+
+
 def _gym_base():
     from embodied_envs.insertion.gym_env import InsertionGymEnv
 
@@ -363,18 +387,7 @@ class LinkGymEnv(_gym_base()):
         mujoco.mj_step1(sim._m, d)
 
     def _mirror_for_control(self, d: mujoco.MjData, st: np.ndarray) -> None:
-        """The measured joint state into ``d``, with just what the impedance controller reads:
-        kinematics (TCP pose, Jacobian), the factored mass matrix and gravity / Coriolis -- a
-        third of ``mj_step1`` (no collision detection); a test checks the torque is the same."""
-        m = self.sim._m
-        d.qpos[self._arm_qpos] = st["q"]
-        d.qvel[self._arm_dof] = st["dq"]
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_crb(m, d)
-        mujoco.mj_factorM(m, d)
-        mujoco.mj_comVel(m, d)
-        mujoco.mj_rne(m, d, 0, d.qfrc_bias)
+        mirror_for_control(self.sim._m, d, self._arm_qpos, self._arm_dof, st["q"], st["dq"])
 
     def _check_episode(self, ep: np.ndarray) -> None:
         sim = self.sim
@@ -477,14 +490,16 @@ class LinkGymEnv(_gym_base()):
         return obs, float(st["reward"]), terminated, truncated, info
 
     def _end_episode(self) -> None:
-        if self._running:
+        running, self._running, self._active = self._running, False, False
+        if running:
             self.control.end_episode()
-        self._running = self._active = False
 
     def close(self) -> None:
         try:
             if self.figures_out is not None:
                 self.figures_out.update(self.control.figures())
+        except LinkError as err:  # the control process is gone: its figures with it
+            log.warning("no figures from the control process: %s", err)
         finally:
             self.control.close()
             super().close()
@@ -512,8 +527,14 @@ class ControlProcess:
         child.close()
         self.timeout_s = 10.0
 
+    def _send(self, msg: tuple) -> None:
+        try:
+            self.conn.send(msg)
+        except (OSError, EOFError) as err:
+            raise LinkError(f"the control process ended ({err or 'pipe closed'})") from None
+
     def _call(self, *msg: Any, timeout_s: float | None = None) -> Any:
-        self.conn.send(msg)
+        self._send(msg)
         return self._answer(timeout_s)
 
     def _answer(self, timeout_s: float | None = None, boundary: bool = False) -> Any:
@@ -559,7 +580,7 @@ class ControlProcess:
         return self._packet(self._call("ack"))
 
     def goal(self, step: int, pos: np.ndarray, quat: np.ndarray, start: bool = False) -> None:
-        self.conn.send(("run" if start else "goal", step, pos.tolist(), quat.tolist()))
+        self._send(("run" if start else "goal", step, pos.tolist(), quat.tolist()))
 
     def boundary(self, timeout_s: float) -> np.ndarray:
         """The state at the end of the current period (or where the robot stopped)."""
@@ -604,7 +625,9 @@ def _control_main(env: LinkGymEnv, conn: Any, host: str, port: int, rt_priority:
                     answer = link.wait_state(1.0).tobytes()
                 elif kind == "start":
                     ep = link.start(msg[1])
-                    _gym_base().reset(env, seed=msg[1])  # this process's mirror draws the episode too
+                    with normal_priority():  # this process's mirror draws the episode too
+                        _gym_base().reset(env, seed=msg[1])
+                        gc.collect()
                     answer = ep.tobytes()
                 elif kind == "ack":
                     answer = link.acknowledge().tobytes()
@@ -696,10 +719,3 @@ def _episode(env: LinkGymEnv, link: LinkClient, conn: Any, goal: tuple) -> None:
                                    "episode": int(st["episode"]), "step": steps_done})
             conn.send(("boundary", st.tobytes()))
             finished = True
-
-
-def gil_switch_interval(seconds: float = 1e-4) -> float:
-    """Make the interpreter hand the GIL over often enough for a 1 kHz thread; returns the old value."""
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(seconds)
-    return old

@@ -43,13 +43,14 @@ def check_port(port: Any) -> int:
     return value
 
 
-def resolve_policy(algo: str, folder: str | Path | None, task: str, env_kwargs: dict[str, Any] | None
-                   ) -> tuple[str, dict[str, Any]]:
-    """The env id and env kwargs the policy expects, checked against what the link can do.
+def resolve_policy(algo: str, folder: str | Path | None, env_kwargs: dict[str, Any] | None
+                   ) -> tuple[str | None, dict[str, Any]]:
+    """The env id (None for the planner: the server's task decides) and env kwargs the policy
+    expects, checked against what the link can carry.
 
     Raises:
         UsageError: an unknown algo, a missing or foreign run folder, or a policy the link cannot
-            run (another task, camera observations, the vision success detector).
+            run (camera observations, the vision success detector).
     """
     from embodied_algos import api
 
@@ -58,7 +59,7 @@ def resolve_policy(algo: str, folder: str | Path | None, task: str, env_kwargs: 
     if algo == "planner":
         if folder is not None:
             raise UsageError("--algo planner is not trained: give no --folder")
-        env_id, kwargs = STATE_IDS[task], dict(env_kwargs or {})
+        env_id, kwargs = None, dict(env_kwargs or {})
     else:
         if folder is None:
             raise UsageError(f"--folder is required for --algo {algo} (the run folder 'embodied train' wrote)")
@@ -76,17 +77,27 @@ def resolve_policy(algo: str, folder: str | Path | None, task: str, env_kwargs: 
                              f"link carries no images: deploy a run of a *State-v0 env")
         if env_id not in INSERTION_STATE_ENV_IDS:
             raise UsageError(f"incompatible policy: {info.run_dir} was trained on {env_id!r}, not an insertion task")
-        run_task = INSERTION_STATE_ENV_IDS[env_id]
-        if run_task != task:
-            raise UsageError(f"incompatible policy: {info.run_dir} was trained on {run_task.upper()}, the robot "
-                             f"server simulates {task.upper()}")
     if kwargs.get("obs_mode", "state") != "state":
         raise UsageError("incompatible policy: obs_mode 'pixels' needs the wrist cameras; the link carries no images")
     if kwargs.get("success_detector", "geometric") != "geometric":
         raise UsageError("incompatible policy: the vision success detector needs the wrist cameras; "
                          "the link reports the simulator's geometric success")
     kwargs.pop("obs_mode", None)
+    split_env_kwargs(kwargs)  # an unknown kwarg is a UsageError here
     return env_id, kwargs
+
+
+def check_task(env_id: str | None, task: str, where: str) -> str:
+    """The env id for the server's ``task``; a run of the other task is incompatible."""
+    from embodied_envs.registration import INSERTION_STATE_ENV_IDS
+
+    if env_id is None:
+        return STATE_IDS[task]
+    run_task = INSERTION_STATE_ENV_IDS[env_id]
+    if run_task != task:
+        raise UsageError(f"incompatible policy: it was trained on {run_task.upper()}, the robot server at "
+                         f"{where} simulates {task.upper()}")
+    return env_id
 
 
 def default_json(folder: str | Path | None, env_id: str) -> Path:
@@ -118,10 +129,7 @@ def deploy(algo: str, host: str, port: int, *, folder: str | Path | None = None,
         raise UsageError(f"--episodes must be a positive integer, got {episodes!r}")
     if algo not in ALGOS:
         raise UsageError(f"--algo {algo!r}; allowed: {', '.join(ALGOS)}")
-    if algo == "planner" and folder is not None:
-        raise UsageError("--algo planner is not trained: give no --folder")
-    if algo != "planner" and (folder is None or not Path(folder).is_dir()):
-        resolve_policy(algo, folder, "rj45", env_kwargs)  # the folder's one-line error, before any network
+    env_id, kwargs = resolve_policy(algo, folder, env_kwargs)  # before any network
     from embodied_algos.rtlink.client import LinkClient
     from embodied_algos.rtlink.protocol import LinkError
 
@@ -139,7 +147,7 @@ def deploy(algo: str, host: str, port: int, *, folder: str | Path | None = None,
     task = P.TASK_NAMES.get(int(welcome["task"]))
     if task is None:
         raise UsageError(f"the robot server at {host}:{port} simulates an unknown task {int(welcome['task'])}")
-    env_id, kwargs = resolve_policy(algo, folder, task, env_kwargs)
+    env_id = check_task(env_id, task, f"{host}:{port}")
     sim_kwargs, _ = split_env_kwargs(kwargs)
     if config_digest(task, sim_kwargs) != int(welcome["digest"]):
         raise UsageError(f"the robot server at {host}:{port} simulates another configuration than the "

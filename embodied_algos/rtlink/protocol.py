@@ -217,20 +217,27 @@ class RejectCounts:
 
 
 def spec_markdown() -> str:
-    """The packet tables of ``docs/deployment.md``: one per type, field, type, offset, size."""
-    kinds = {"S": "bytes", "u": "uint", "i": "int", "f": "float"}
-    lines = []
-    for ptype, dt in LAYOUTS.items():
-        lines.append(f"**{TYPE_NAMES[ptype]}** (type {ptype}, {dt.itemsize} bytes)\n")
-        lines.append("| field | type | offset | bytes |")
-        lines.append("|---|---|---|---|")
-        for name in dt.names:
+    """The packet tables of ``docs/deployment.md``: the header once, then each type's payload
+    (absolute offsets; the CRC-32 is the last 4 bytes of every packet)."""
+    kinds = {"u": "uint", "i": "int", "f": "float"}
+
+    def rows(dt: np.ndarray, names) -> list[str]:
+        out = ["| field | type | offset | bytes |", "|---|---|---|---|"]
+        for name in names:
             sub, offset = dt.fields[name][:2]
             base = sub.base if sub.shape else sub
-            kind = f"{kinds[base.kind]}{base.itemsize * 8 if base.kind != 'S' else ''}"
-            if base.kind == "S":
-                kind = f"bytes[{base.itemsize}]"
+            kind = f"bytes[{base.itemsize}]" if base.kind == "S" else f"{kinds[base.kind]}{base.itemsize * 8}"
             shape = f"[{sub.shape[0]}]" if sub.shape else ""
-            lines.append(f"| {name} | {kind}{shape} | {offset} | {sub.itemsize} |")
+            out.append(f"| {name} | {kind}{shape} | {offset} | {sub.itemsize} |")
+        return out
+
+    header = [name for name, *_ in HEADER]
+    any_dt = LAYOUTS[BYE]
+    lines = [f"**Header** (every packet, {HEADER_SIZE} bytes; then the payload; then `crc`, uint32, the "
+             "last 4 bytes)", "", *rows(any_dt, header), ""]
+    for ptype, dt in LAYOUTS.items():
+        lines.append(f"**{TYPE_NAMES[ptype]}** (type {ptype}, {dt.itemsize} bytes)")
+        lines.append("")
+        lines += rows(dt, [n for n in dt.names if n not in header and n != "crc"])
         lines.append("")
     return "\n".join(lines)

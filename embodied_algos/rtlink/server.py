@@ -54,6 +54,7 @@ from embodied_algos.rtlink.timing import (
     DEFAULT_RT_PRIORITY,
     Series,
     machine_load,
+    normal_priority,
     share_over,
     summary,
     tune_process,
@@ -131,14 +132,12 @@ class RobotServer:
         cycle_s: the control cycle (1 ms; also the physics step, ``physics_dt``).
         deadline_s: how long after sending a state the answering command may arrive.
         miss_limit: missed cycles in a row that stop the robot.
-        lockstep: wait for every command (up to 1 s) instead of keeping real time; for
-            diagnosis only, it is not what a robot does.
         record: keep per-cycle timings (:meth:`stats`).
     """
 
     def __init__(self, task: str, host: str = "127.0.0.1", port: int = 0, env_kwargs: dict | None = None,
                  cycle_s: float = 0.001, deadline_s: float = 0.0005, miss_limit: int = 20,
-                 lockstep: bool = False, record: bool = True, event_log: str | Path | None = None) -> None:
+                 record: bool = True, event_log: str | Path | None = None) -> None:
         self.task = task_name(task)
         if not (isinstance(port, int) and 0 <= port <= 65535):
             raise UsageError(f"--port must be an integer in 0..65535 (0: any free port), got {port!r}")
@@ -147,28 +146,6 @@ class RobotServer:
                              f"{cycle_s * 1e6:g} us cycle")
         if not (isinstance(miss_limit, int) and miss_limit >= 1):
             raise UsageError(f"miss limit must be a positive integer, got {miss_limit!r}")
-        sim_kwargs, client_kwargs = split_env_kwargs(env_kwargs)
-        if client_kwargs:
-            raise UsageError(f"{', '.join(client_kwargs)}: the control PC's settings (the observation), "
-                             f"not the robot's; give them to 'embodied deploy' instead")
-        self.sim_kwargs = dict(sim_kwargs)
-        self.digest = config_digest(self.task, self.sim_kwargs)
-        self.cycle_ns = int(round(cycle_s * 1e9))
-        self.deadline_ns = int(round(deadline_s * 1e9))
-        self.miss_limit = int(miss_limit)
-        self.lockstep = bool(lockstep)
-        from embodied_envs.insertion.gym_env import InsertionGymEnv
-
-        try:
-            self.gym = InsertionGymEnv(task=self.task, obs_mode="state", physics_dt=cycle_s, **self.sim_kwargs)
-        except (TypeError, ValueError) as err:
-            raise UsageError(f"--env-kwargs {self.sim_kwargs}: {err}") from err
-        self.sim = self.gym.sim
-        if self.sim.physics_dt * 1e9 != self.cycle_ns:
-            raise UsageError("physics_dt is the link's cycle: leave it out of --env-kwargs")
-        from embodied_envs.insertion.env import PANDA_TAU_MAX
-
-        self.tau_limit = np.array(PANDA_TAU_MAX, dtype=float)
         self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
@@ -178,6 +155,32 @@ class RobotServer:
         self.sock.setblocking(False)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.host, self.port = self.sock.getsockname()[:2]
+        try:
+            sim_kwargs, client_kwargs = split_env_kwargs(env_kwargs)
+            if client_kwargs:
+                raise UsageError(f"{', '.join(client_kwargs)}: the control PC's settings (the observation), "
+                                 f"not the robot's; give them to 'embodied deploy' instead")
+        except UsageError:
+            self.sock.close()
+            raise
+        self.sim_kwargs = dict(sim_kwargs)
+        self.digest = config_digest(self.task, self.sim_kwargs)
+        self.cycle_ns = int(round(cycle_s * 1e9))
+        self.deadline_ns = int(round(deadline_s * 1e9))
+        self.miss_limit = int(miss_limit)
+        from embodied_envs.insertion.gym_env import InsertionGymEnv
+
+        try:
+            self.gym = InsertionGymEnv(task=self.task, obs_mode="state", physics_dt=cycle_s, **self.sim_kwargs)
+        except (TypeError, ValueError) as err:
+            self.sock.close()
+            raise UsageError(f"--env-kwargs {self.sim_kwargs}: {err}") from err
+        self.sim = self.gym.sim
+        if self.sim.physics_dt * 1e9 != self.cycle_ns:
+            raise UsageError("physics_dt is the link's cycle: leave it out of --env-kwargs")
+        from embodied_envs.insertion.env import PANDA_TAU_MAX
+
+        self.tau_limit = np.array(PANDA_TAU_MAX, dtype=float)
         self.event_log = None if event_log is None else Path(event_log)
         self.record = record
         # session
@@ -228,7 +231,8 @@ class RobotServer:
 
     # ------------------------------------------------------------------ events
     def _event(self, kind: str, **detail: Any) -> None:
-        ev = {"t": round(time.time() - self.started, 6), "cycle": self.tick, "event": kind,
+        now = time.time()
+        ev = {"t": round(now - self.started, 6), "wall": now, "cycle": self.tick, "event": kind,
               "mode": P.MODE_NAMES[self.mode], **detail}
         self.events.append(ev)
         log.warning("%s %s", kind, " ".join(f"{k}={v}" for k, v in detail.items()))
@@ -423,8 +427,9 @@ class RobotServer:
         seed = int(rec["seed"]) if int(rec["has_seed"]) else None
         t0 = time.monotonic_ns()
         self.sim.controller = getattr(self.sim.controller, "_ctrl", self.sim.controller)
-        self.gym.reset(seed=seed)
-        gc.collect()
+        with normal_priority():  # tens of ms of CPU: no real-time thread on this core may wait for it
+            self.gym.reset(seed=seed)
+            gc.collect()
         sim = self.sim
         self.episode += 1
         self.steps_done = 0
@@ -488,13 +493,10 @@ class RobotServer:
             self.physics_us.add((time.monotonic_ns() - self._t_cmd_done) / 1e3)
         self.tick += 1
         due = self._anchor_ns + (self.tick - self._anchor_tick) * self.cycle_ns
-        if not self.lockstep:
-            self._drain(due, want_command=False)
+        self._drain(due, want_command=False)
         now = time.monotonic_ns()
         late = now - due
-        if self.lockstep:
-            late = 0
-        elif late > 50 * self.cycle_ns:  # the process was stopped: no catching up 50 cycles at once
+        if late > 50 * self.cycle_ns:  # the process was stopped: no catching up 50 cycles at once
             self.slips += 1
             self._reanchor()
         if self.mode != P.MOVING and want_command:  # stopped while waiting (BYE, a new client)
@@ -510,7 +512,7 @@ class RobotServer:
             self.substeps.add(substep)
         self._awaiting = self.tick
         self._cmd = None
-        deadline = self._sent_ns + (1_000_000_000 if self.lockstep else self.deadline_ns)
+        deadline = self._sent_ns + self.deadline_ns
         self._drain(deadline, want_command=True)
         self._awaiting = None
         if self.mode != P.MOVING:
@@ -631,7 +633,7 @@ class RobotServer:
         return {
             "task": self.task, "config": json.loads(config_text(self.task, self.sim_kwargs)),
             "cycle_us": self.cycle_ns / 1e3, "deadline_us": self.deadline_ns / 1e3, "miss_limit": self.miss_limit,
-            "lockstep": self.lockstep, "tuning": self.tuning, "machine": machine_load(),
+            "tuning": self.tuning, "machine": machine_load(),
             "moving_cycles": n, "moving_seconds": n * self.cycle_ns / 1e9,
             "answered_in_time": int(n - miss.sum()) if n else 0,
             "answered_share": float(1 - miss.mean()) if n else math.nan,
@@ -664,7 +666,7 @@ def _longest_run(flags: np.ndarray) -> int:
 
 def serve_main(task: str, port: int, host: str = "127.0.0.1", env_kwargs: dict | None = None,
                deadline_us: float = 500.0, miss_limit: int = 20, rt_priority: int | None = DEFAULT_RT_PRIORITY,
-               lockstep: bool = False, stats_out: str | None = None, event_log: str | None = None,
+               stats_out: str | None = None, event_log: str | None = None,
                duration_s: float | None = None) -> int:
     """``embodied robot-server``: serve until SIGINT/SIGTERM (or ``duration_s``); write the stats."""
     if rt_priority is not None and not 0 <= int(rt_priority) <= 99:
@@ -675,7 +677,7 @@ def serve_main(task: str, port: int, host: str = "127.0.0.1", env_kwargs: dict |
     log.setLevel(logging.INFO)
     log.propagate = False
     server = RobotServer(task, host=host, port=port, env_kwargs=env_kwargs, deadline_s=deadline_us / 1e6,
-                         miss_limit=miss_limit, lockstep=lockstep, event_log=event_log)
+                         miss_limit=miss_limit, event_log=event_log)
     server.tuning = tune_process(rt_priority)
     if "refused" in server.tuning:
         log.warning("running at normal priority (%s): expect missed cycles on a loaded machine",

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -101,3 +103,26 @@ def tune_process(rt_priority: int | None = None, required: bool = False) -> dict
         else:
             applied.update(sched="SCHED_FIFO", rt_priority=int(rt_priority))
     return applied
+
+
+@contextlib.contextmanager
+def normal_priority() -> Iterator[None]:
+    """Run the block at normal priority (SCHED_OTHER), then return to the thread's policy.
+
+    For the long, non-real-time work of a real-time thread (an episode's reset: tens of ms of
+    CPU), which would otherwise starve every other real-time thread on its core.
+    """
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    except OSError:
+        yield
+        return
+    if policy == os.SCHED_OTHER:
+        yield
+        return
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)

@@ -1,0 +1,193 @@
+"""Policies through the link: the same scores as in-process, and the faults a lossy proxy injects
+(1 % loss, a burst of lost cycles, the control PC killed, a flood of garbage)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from embodied_algos.rtlink.deploy import deploy
+from tests.rtlink.helpers import Proxy
+
+SEEDS = (10001, 10002)  # the planner succeeds on both in-process (well clear of a tipping point)
+
+
+@pytest.fixture(scope="module")
+def in_process():
+    from embodied_algos.residual_sac.evaluation import evaluate_insertion
+
+    return evaluate_insertion("planner", "embodied_envs/RJ45InsertionState-v0", {}, n_episodes=len(SEEDS),
+                              seed=SEEDS[0], algo="planner", out=None, progress=False)
+
+
+def test_the_planner_scores_through_the_link_as_in_process(tolerant_server, in_process, tmp_path):
+    out = tmp_path / "deploy.json"
+    result = deploy("planner", "127.0.0.1", tolerant_server.port, episodes=len(SEEDS), seed=SEEDS[0], out=out,
+                    progress=False)
+    assert out.is_file()
+    assert set(in_process) - {"path"} <= set(result)  # embodied eval's JSON, and the link's block
+    for here, there in zip(in_process["episodes"], result["episodes"]):
+        pair = {k: (here[k], there[k]) for k in ("success", "steps", "return", "stop_reason")}
+        assert there["success"] == here["success"] == 1.0, pair
+        assert abs(there["steps"] - here["steps"]) <= 5, pair
+        assert abs(there["return"] - here["return"]) < 0.05 * abs(here["return"]), pair
+        assert there["final"]["inside"] == 1.0 and there["final"]["l_x_mm"] < 1.0, there["final"]  # seated
+    link = result["link"]
+    assert link["cycles"] > 100 * 50 * 0.9, link["cycles"]
+    assert link["answered_share"] > 0.5, link["answered_share"]  # generous: a loaded machine
+    assert link["rtt_as_measured_by_server"]["count"] > 0 and link["stops"] == []
+    assert result["env_id"] == "embodied_envs/RJ45InsertionState-v0"
+
+
+def test_at_one_percent_loss_the_episode_still_succeeds(tolerant_server):
+    proxy = Proxy(tolerant_server.port, "--drop", "0.01", "--duplicate", "0.005", "--reorder", "0.005", "--seed", "1")
+    try:
+        result = deploy("planner", "127.0.0.1", proxy.port, episodes=1, seed=SEEDS[0], out=False, progress=False)
+    finally:
+        report = proxy.stop()
+    assert result["episodes"][0]["success"] == 1.0
+    assert sum(report["dropped"].values()) > 10 and sum(report["duplicated"].values()) > 0
+    link = result["link"]
+    assert link["server"]["missed_total"] > 0  # the losses were felt ...
+    assert link["stops"] == []  # ... and survived
+    rejected = {k: link["server"]["rejected"][k] + link["rejected_by_client"][k] for k in ("duplicate", "out_of_order")}
+    assert rejected["duplicate"] > 0 and rejected["out_of_order"] > 0
+
+
+def test_a_burst_of_lost_cycles_stops_the_robot_and_the_client_reports_it(server):
+    proxy = Proxy(server.port, "--burst-after", "400", "--burst-len", "30")
+    since = time.time()
+    try:
+        result = deploy("planner", "127.0.0.1", proxy.port, episodes=1, seed=SEEDS[0], out=False, progress=False)
+    finally:
+        report = proxy.stop()
+    # (after 20 the robot stopped and the client stopped commanding)
+    assert report["burst_dropped"] >= 20, (report, result["episodes"], result["link"]["stops"])
+    episode = result["episodes"][0]
+    assert episode["success"] == 0.0 and episode["stop_reason"] == "link_lost"
+    assert [s["reason"] for s in result["link"]["stops"]] == ["link_lost"]
+    assert result["stops"] == {"link_lost": 1}
+    stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= since]
+    assert stops and stops[0]["reason"] == "link_lost"
+
+
+def test_garbage_during_an_episode_changes_nothing(tolerant_server):
+    from embodied_algos.rtlink.client import LinkGymEnv
+
+    port = tolerant_server.port
+    stop = threading.Event()
+    sent = [0]
+
+    def flood():
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rng = np.random.default_rng(1)
+        while not stop.is_set():
+            sock.sendto(rng.bytes(int(rng.integers(0, 600))), ("127.0.0.1", port))
+            sent[0] += 1
+            if sent[0] % 50 == 0:
+                time.sleep(0.001)  # tens of thousands of datagrams a second, far more than the link's own
+        sock.close()
+
+    env = LinkGymEnv("127.0.0.1", port, "rj45")
+    thread = threading.Thread(target=flood, daemon=True)
+    try:
+        obs, _ = env.reset(seed=SEEDS[1])
+        thread.start()
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(obs["plan_action"])
+            done = terminated or truncated
+        stop.set()
+        thread.join(5)
+        figures = env.control.figures()
+    finally:
+        stop.set()
+        env.close()
+    assert sent[0] > 1000
+    assert info["is_success"] and info["stop_reason"] is None
+    rejected = figures["server"]["rejected"]
+    assert rejected["truncated"] + rejected["malformed"] > 0.3 * sent[0], (rejected, sent[0])
+    assert tolerant_server.proc.poll() is None
+
+
+def test_killing_the_control_pc_mid_episode_stops_the_robot(server):
+    from embodied_algos.rtlink.client import LinkGymEnv
+    from embodied_algos.rtlink.protocol import LinkError
+
+    env = LinkGymEnv("127.0.0.1", server.port, "rj45")
+    try:
+        obs, _ = env.reset(seed=SEEDS[0])
+        for _ in range(5):
+            obs, *_ = env.step(obs["plan_action"])
+        killed = time.time()
+        os.kill(env.control.proc.pid, signal.SIGKILL)  # the process that talks to the robot
+        with pytest.raises(LinkError):
+            env.step(obs["plan_action"])
+        time.sleep(0.3)
+    finally:
+        env.close()
+    stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= killed - 0.1]
+    assert stops and stops[0]["reason"] == "link_lost", stops
+    assert stops[0]["wall"] - killed < 0.25  # 20 cycles (20 ms) on an idle machine; generous here
+    assert stops[0]["since_last_command_ms"] < 250
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algo", "planner", "--port", "0"], "--port must be an integer in 1..65535"),
+    (["--algo", "sac", "--port", "5000"], "--folder is required for --algo sac"),
+    (["--algo", "sac", "--port", "5000", "--folder", "/no/such/run"], "--folder /no/such/run does not exist"),
+    (["--algo", "planner", "--port", "5000", "--folder", "."], "--algo planner is not trained"),
+    (["--algo", "dqn", "--port", "5000"], "invalid choice: 'dqn'"),
+])
+def test_bad_deploy_input_is_one_line_and_exit_2(argv, message, capsys):
+    from embodied_algos.cli import main
+
+    assert main(["deploy", *argv]) == 2
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("embodied")]
+    assert len(lines) == 1 and lines[0].startswith("embodied deploy: error: ") and message in lines[0], lines
+
+
+def _fake_run(tmp_path, env_id: str, env_kwargs=None):
+    import yaml
+
+    run = tmp_path / "run"
+    sub = run / env_id.replace("/", "-")
+    sub.mkdir(parents=True)
+    (sub / "args.yml").write_text(yaml.safe_dump({"algo": "sac", "env": env_id, "seed": 0}))
+    (sub / "config.yml").write_text(yaml.safe_dump({"env_kwargs": env_kwargs or {}}))
+    return run
+
+
+@pytest.mark.parametrize("env_id, env_kwargs, message", [
+    ("embodied_envs/RJ45Insertion-v0", None, "observes the wrist cameras"),
+    ("embodied_envs/SFPInsertionState-v0", None, "trained on SFP, the robot server at"),
+    ("embodied_envs/RJ45InsertionState-v0", {"success_detector": "vision"}, "the vision success detector"),
+    ("embodied_envs/RJ45InsertionState-v0", {"horizon": 30}, "start it as 'embodied robot-server --task RJ45"),
+])
+def test_an_incompatible_policy_is_one_line_and_exit_2(server, tmp_path, capsys, env_id, env_kwargs, message):
+    from embodied_algos.cli import main
+
+    run = _fake_run(tmp_path, env_id, env_kwargs)
+    assert main(["deploy", "--algo", "sac", "--folder", str(run), "--port", str(server.port)]) == 2
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("embodied")]
+    assert len(lines) == 1 and message in lines[0], lines
+
+
+def test_no_server_is_one_line_and_exit_2(capsys):
+    from embodied_algos.cli import main
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]  # bound, silent
+    try:
+        assert main(["deploy", "--algo", "planner", "--port", str(port)]) == 2
+    finally:
+        sock.close()
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("embodied")]
+    assert len(lines) == 1 and f"no robot server answered at 127.0.0.1:{port}" in lines[0]
