@@ -20,13 +20,15 @@ def _script():
 
 @pytest.mark.parametrize(("algo", "steps", "logged"), [("edpf_bdr", 2048, 1), ("residual_sac", 1200, 6)])
 def test_two_processes_with_one_seed_train_identical_runs(tmp_path, algo, steps, logged):
-    # residual_sac: learning starts at 1,000 steps, so 1,200 steps are 200 updates of SAC (6 episodes)
+    # residual_sac: learning starts at 1,000 steps, so 1,200 steps are 200 updates of SAC (at least 6
+    # episodes of at most 200 steps; more when the arm's force reflex or joint limits stop some)
     out = tmp_path / f"{algo}.json"
     assert _script().main(["--algo", algo, "--steps", str(steps), "--variants", "default,default_again",
                            "--out", str(out)]) == 0  # fmt: skip
     result = json.loads(out.read_text())
     again = result["runs"]["default_again"]
-    assert again["episodes"] == logged and again["max_abs_param_diff_vs_default"] == 0.0
+    assert (again["episodes"] == logged if algo == "edpf_bdr" else again["episodes"] >= logged)
+    assert again["max_abs_param_diff_vs_default"] == 0.0
     assert again["same_log_as_default"] and again["first_different_row"] is None
     assert result["algo"] == algo and isinstance(result["cpu_simd"], list)
 

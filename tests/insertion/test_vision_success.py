@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from insertion_helpers import ENV_IDS, EXACT
 
+from embodied_envs.insertion.gym_env import InsertionGymEnv
 from embodied_envs.insertion.success import DEFAULT_WEIGHTS, VisionSuccessDetector
 
 
@@ -47,3 +48,40 @@ def test_vision_detector_in_state_mode_renders_for_itself():
         assert not info["success"]
     finally:
         env.close()
+
+
+def _vision_errors_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "insertion" / "vision_detector_errors.py"
+    spec = importlib.util.spec_from_file_location("vision_detector_errors", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _adversarial_episode(policy):
+    script = _vision_errors_script()
+    env = InsertionGymEnv(task="rj45", obs_mode="pixels", force_limit=None, **EXACT)
+    try:
+        det = VisionSuccessDetector.load_default("rj45")
+        return script.run_episode(env, det, policy, 0, np.random.default_rng(0), consecutive=2)
+    finally:
+        env.close()
+
+
+def test_vision_detector_is_not_fooled_by_a_part_held_just_above_the_seat():
+    """Adversarial: the plug held 2.5-5 mm above the seat, inside the jack, before the latch."""
+    r = _adversarial_episode("hover")
+    assert r["frames"] == 200 and r["geometric_positives"] == 0
+    assert r["fp"] == 0 and not r["fired"]
+
+
+@pytest.mark.xfail(strict=True, reason="known false positive of the shipped CNN (issue 39): it fires on "
+                   "a plug 5-15 cm from the jack tilted 25-60 degrees (random-action episodes: 2-3 % of "
+                   "frames, benchmarks/results/insertion_vision_detector_errors.json); strict, so a "
+                   "retrained detector shows up")
+def test_vision_detector_does_not_fire_on_a_tilted_part_far_from_the_jack():
+    r = _adversarial_episode("far_tilted")
+    assert r["fp"] == 0 and not r["false_success"]
