@@ -293,7 +293,7 @@ class LinkClient:
             "server_tick_lateness": summary(self.server_late_us.values()),
             "states_received": self.states_received, "states_used": self.states_used,
             "states_lost": self.lost_states, "commands_sent": self.commands_sent,
-            "late_goals": self.late_goals, "controller_thread": self.tuning,
+            "late_goals": self.late_goals, "control_process": self.tuning,
             "rejected_by_client": dict(self.rejects.counts), "server": server, "stops": self.stops,
         }
 
@@ -496,6 +496,7 @@ class LinkGymEnv(_gym_base()):
 
     def close(self) -> None:
         try:
+            self._end_episode()
             if self.figures_out is not None:
                 self.figures_out.update(self.control.figures())
         except LinkError as err:  # the control process is gone: its figures with it
@@ -619,6 +620,12 @@ def _control_main(env: LinkGymEnv, conn: Any, host: str, port: int, rt_priority:
                 return  # the policy process is gone
             kind = msg[0]
             try:
+                if kind == "run":
+                    try:
+                        _episode(env, link, conn, (msg[1], np.array(msg[2]), np.array(msg[3])))
+                    except EOFError:
+                        return
+                    continue
                 if kind == "hello":
                     answer = link.hello().tobytes()
                 elif kind == "state":
@@ -631,9 +638,6 @@ def _control_main(env: LinkGymEnv, conn: Any, host: str, port: int, rt_priority:
                     answer = ep.tobytes()
                 elif kind == "ack":
                     answer = link.acknowledge().tobytes()
-                elif kind == "run":
-                    _episode(env, link, conn, (msg[1], np.array(msg[2]), np.array(msg[3])))
-                    continue
                 elif kind == "end":
                     answer = None
                 elif kind == "figures":
@@ -675,8 +679,10 @@ def _episode(env: LinkGymEnv, link: LinkClient, conn: Any, goal: tuple) -> None:
             elif msg[0] == "end":
                 conn.send(("ok", None))
                 return
-            elif msg[0] in ("bye",):
-                raise EOFError
+            elif msg[0] == "figures":
+                conn.send(("ok", link.figures()))
+            elif msg[0] == "bye":
+                raise EOFError  # leave: the session ends (a robot in motion stops)
         if finished:  # wait for the policy process's "end"
             conn.poll(1.0)
             continue

@@ -32,14 +32,15 @@ class Faults:
     drop: float = 0.0
     duplicate: float = 0.0
     reorder: float = 0.0  # hold a datagram back until the next one in its direction has passed
-    delay_us: float = 0.0  # added to every datagram
+    delay_us: float = 0.0  # added to the datagrams delayed
     jitter_us: float = 0.0  # uniform 0..jitter on top
+    delay_rate: float = 1.0  # the share of datagrams delayed
     burst_after: int | None = None  # client-to-server datagrams forwarded before the burst
     burst_len: int = 0  # consecutive client-to-server datagrams dropped then
     directions: tuple[str, ...] = (UP, DOWN)
 
     def check(self) -> None:
-        for name in ("drop", "duplicate", "reorder"):
+        for name in ("drop", "duplicate", "reorder", "delay_rate"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} must be a rate in [0, 1], got {v}")
@@ -93,7 +94,9 @@ class LossyProxy:
 
     def _schedule(self, direction: str, data: bytes, now: int) -> None:
         f = self.faults
-        delay = f.delay_us + (self.rng.random() * f.jitter_us if f.jitter_us else 0.0)
+        delay = 0.0
+        if (f.delay_us or f.jitter_us) and (f.delay_rate >= 1.0 or self.rng.random() < f.delay_rate):
+            delay = f.delay_us + (self.rng.random() * f.jitter_us if f.jitter_us else 0.0)
         if delay <= 0:
             self._emit(direction, data)
             return
@@ -169,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reorder", type=float, default=0.0)
     ap.add_argument("--delay-us", type=float, default=0.0)
     ap.add_argument("--jitter-us", type=float, default=0.0)
+    ap.add_argument("--delay-rate", type=float, default=1.0, help="share of datagrams delayed (default all)")
     ap.add_argument("--burst-after", type=int, default=None, help="client datagrams forwarded before the burst")
     ap.add_argument("--burst-len", type=int, default=0, help="consecutive client datagrams dropped in the burst")
     ap.add_argument("--only", choices=("up", "down"), default=None,
@@ -180,8 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     host, _, port = args.target.rpartition(":")
     directions = {None: (UP, DOWN), "up": (UP,), "down": (DOWN,)}[args.only]
-    faults = Faults(args.drop, args.duplicate, args.reorder, args.delay_us, args.jitter_us, args.burst_after,
-                    args.burst_len, directions)
+    faults = Faults(args.drop, args.duplicate, args.reorder, args.delay_us, args.jitter_us, args.delay_rate,
+                    args.burst_after, args.burst_len, directions)
     try:
         proxy = LossyProxy((host, int(port)), faults, seed=args.seed)
     except (ValueError, OSError) as err:
