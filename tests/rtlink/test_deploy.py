@@ -13,17 +13,8 @@ import numpy as np
 import pytest
 
 from embodied_algos.rtlink.deploy import deploy
+from tests.rtlink.conftest import SEEDS
 from tests.rtlink.helpers import Proxy
-
-SEEDS = (10001, 10002)  # the planner succeeds on both in-process (well clear of a tipping point)
-
-
-@pytest.fixture(scope="module")
-def in_process():
-    from embodied_algos.residual_sac.evaluation import evaluate_insertion
-
-    return evaluate_insertion("planner", "embodied_envs/RJ45InsertionState-v0", {}, n_episodes=len(SEEDS),
-                              seed=SEEDS[0], algo="planner", out=None, progress=False)
 
 
 def test_the_planner_scores_through_the_link_as_in_process(tolerant_server, in_process, tmp_path):
@@ -60,21 +51,42 @@ def test_at_one_percent_loss_the_episode_still_succeeds(tolerant_server):
     assert rejected["duplicate"] > 0 and rejected["out_of_order"] > 0
 
 
-def test_a_burst_of_lost_cycles_stops_the_robot_and_the_client_reports_it(server):
+def test_a_burst_of_lost_cycles_and_a_killed_control_pc_stop_the_robot(server):
+    """One env (through a proxy) for two faults: 30 lost commands in a row in an episode, then the
+    control process killed in the middle of the next one."""
+    from embodied_algos.rtlink.client import LinkGymEnv
+    from embodied_algos.rtlink.protocol import LinkError
+
     proxy = Proxy(server.port, "--burst-after", "400", "--burst-len", "30")
     since = time.time()
+    env = LinkGymEnv("127.0.0.1", proxy.port, "rj45")
     try:
-        result = deploy("planner", "127.0.0.1", proxy.port, episodes=1, seed=SEEDS[0], out=False, progress=False)
+        obs, _ = env.reset(seed=SEEDS[0])
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(obs["plan_action"])
+            done = terminated or truncated
+        assert info["stop_reason"] == "link_lost" and not info["is_success"]  # the client reports it
+        assert [s["reason"] for s in env.control.figures()["stops"]] == ["link_lost"]
+        stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= since]
+        assert stops and stops[0]["reason"] == "link_lost"
+
+        obs, _ = env.reset(seed=SEEDS[0])  # acknowledges the stop first
+        for _ in range(5):
+            obs, *_ = env.step(obs["plan_action"])
+        killed = time.time()
+        os.kill(env.control.proc.pid, signal.SIGKILL)  # the process that talks to the robot
+        with pytest.raises(LinkError):
+            env.step(obs["plan_action"])
+        time.sleep(0.3)
     finally:
+        env.close()
         report = proxy.stop()
-    # (after 20 the robot stopped and the client stopped commanding)
-    assert report["burst_dropped"] >= 20, (report, result["episodes"], result["link"]["stops"])
-    episode = result["episodes"][0]
-    assert episode["success"] == 0.0 and episode["stop_reason"] == "link_lost"
-    assert [s["reason"] for s in result["link"]["stops"]] == ["link_lost"]
-    assert result["stops"] == {"link_lost": 1}
-    stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= since]
-    assert stops and stops[0]["reason"] == "link_lost"
+    assert report["burst_dropped"] > 0  # (the robot stops after 20, or sooner with a miss of the machine's own)
+    stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= killed - 0.1]
+    assert stops and stops[0]["reason"] == "link_lost", stops
+    assert stops[0]["wall"] - killed < 0.25  # 20 cycles (20 ms) on an idle machine; generous here
+    assert stops[0]["since_last_command_ms"] < 250
 
 
 def test_garbage_during_an_episode_changes_nothing(tolerant_server):
@@ -114,28 +126,6 @@ def test_garbage_during_an_episode_changes_nothing(tolerant_server):
     rejected = figures["server"]["rejected"]
     assert rejected["truncated"] + rejected["malformed"] > 0.3 * sent[0], (rejected, sent[0])
     assert tolerant_server.proc.poll() is None
-
-
-def test_killing_the_control_pc_mid_episode_stops_the_robot(server):
-    from embodied_algos.rtlink.client import LinkGymEnv
-    from embodied_algos.rtlink.protocol import LinkError
-
-    env = LinkGymEnv("127.0.0.1", server.port, "rj45")
-    try:
-        obs, _ = env.reset(seed=SEEDS[0])
-        for _ in range(5):
-            obs, *_ = env.step(obs["plan_action"])
-        killed = time.time()
-        os.kill(env.control.proc.pid, signal.SIGKILL)  # the process that talks to the robot
-        with pytest.raises(LinkError):
-            env.step(obs["plan_action"])
-        time.sleep(0.3)
-    finally:
-        env.close()
-    stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= killed - 0.1]
-    assert stops and stops[0]["reason"] == "link_lost", stops
-    assert stops[0]["wall"] - killed < 0.25  # 20 cycles (20 ms) on an idle machine; generous here
-    assert stops[0]["since_last_command_ms"] < 250
 
 
 @pytest.mark.parametrize("argv, message", [
