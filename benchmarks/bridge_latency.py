@@ -98,6 +98,7 @@ def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: flo
             "server_physics_p50_us": stats["server_physics"].get("p50"),
             "server_physics_p99_us": stats["server_physics"].get("p99"),
             "safety_stops": stats["stop_events"],
+            "late_goals": figures.get("late_goals"),
         },
         "meets": {"rtt_p99": bool(rtt.get("p99", np.inf) <= TARGET_RTT_P99_US),
                   "answered_share": bool(answered >= TARGET_ANSWERED)},

@@ -298,6 +298,30 @@ class LinkClient:
         }
 
 
+def _raise_priority(priority: int | None) -> tuple | None:
+    """SCHED_FIFO ``priority`` for the calling thread where permitted; returns what to restore."""
+    import os
+
+    if not priority:
+        return None
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:
+        return None
+    return old
+
+
+def _restore_priority(old: tuple | None) -> None:
+    import os
+
+    if old is not None:
+        try:
+            os.sched_setscheduler(0, old[0], old[1])
+        except OSError:
+            pass
+
+
 def mirror_for_control(m: mujoco.MjModel, d: mujoco.MjData, arm_qpos: np.ndarray, arm_dof: np.ndarray,
                        q: np.ndarray, dq: np.ndarray) -> None:
     """The measured arm joint state into ``d``, with just what the impedance controller reads:
@@ -327,7 +351,10 @@ class LinkGymEnv(_gym_base()):
         task: the server's task.
         auto_acknowledge: at reset, acknowledge a safety stop the robot is in (after logging it),
             as ``franka::Robot::automaticErrorRecovery`` does; otherwise reset raises.
-        rt_priority: SCHED_FIFO priority of the control process where permitted (0 / None: normal).
+        rt_priority: SCHED_FIFO priority of the control process where permitted (0 / None: normal);
+            the calling (policy) thread gets 20 less while the env is open, so that a loaded
+            machine's scheduler does not hold the policy back by a whole period (resets run at
+            normal priority).
         figures_out: a dict that :meth:`close` fills with the control process's figures.
         **kwargs: the run's env kwargs (the simulator's and the observation's).
     """
@@ -352,12 +379,17 @@ class LinkGymEnv(_gym_base()):
         self._running = False
         self._active = False
         self.control = ControlProcess(self, host, port, rt_priority)
-        self.welcome = self.control.hello()
+        self._policy_sched = _raise_priority(None if not rt_priority else max(1, int(rt_priority) - 20))
+        try:
+            self.welcome = self.control.hello()
+        except LinkError:
+            self.close()
+            raise
         from embodied_algos.rtlink.config import config_digest, split_env_kwargs
 
         if P.TASK_NAMES.get(int(self.welcome["task"])) != task or int(self.welcome["digest"]) != config_digest(
                 task, split_env_kwargs(kwargs)[0]):
-            self.control.close()
+            self.close()
             raise LinkError(f"the robot server at {host}:{port} simulates another task or configuration "
                             f"than this env ({task}, {kwargs})")
 
@@ -401,6 +433,10 @@ class LinkGymEnv(_gym_base()):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        with normal_priority():  # tens of ms of CPU, the arm braked
+            return self._reset(seed, options)
+
+    def _reset(self, seed: int | None, options: dict | None):
         self._end_episode()
         # between episodes (the arm braked) is when the garbage collector may run
         gc.collect()
@@ -503,6 +539,7 @@ class LinkGymEnv(_gym_base()):
             log.warning("no figures from the control process: %s", err)
         finally:
             self.control.close()
+            _restore_priority(self._policy_sched)
             super().close()
 
 
