@@ -79,30 +79,51 @@ def run_baseline(args, env_kwargs: dict, params: dict, meta: dict) -> dict:
     run = train_baseline(args.algo, env_kwargs, args.frames, args.seed, args.log_dir, params, progress=False,
                          callbacks=[callback])  # fmt: skip
     cfg = read_run_config(run)
-    return {"eval_env_kwargs": eval_kwargs, "status": cfg["status"], "hyperparams": cfg["hyperparams"],
+    return {"eval_env_kwargs": eval_kwargs, "status": cfg["status"], "resolved_hyperparams": cfg["hyperparams"],
             **callback.curve.summary()}  # fmt: skip
 
 
+def _variant(run: dict) -> str:
+    """The algorithm and whatever the run set besides the defaults (e.g. ``shared_reward=agent``)."""
+    skip = {"D_target", "torch_threads"}
+    extra = [f"{k}={v}" for k, v in sorted(run.get("hyperparams", {}).items()) if k not in skip]
+    return " ".join([run["algo"], *extra])
+
+
+def _first(curve: list[dict], level: float) -> dict | None:
+    return next((p for p in curve if p["sampled"]["success_rate"]["mean"] >= level), None)
+
+
 def summary(paths: list[str]) -> None:
-    """A markdown table over result files: final success and time-to-90/95 % (mean over seeds)."""
+    """A markdown table over result files: final success and time-to-90/95 % (mean over seeds).
+
+    Times are training wall-clock minutes, with the process's CPU minutes where the run recorded
+    them (on a shared machine the CPU time is the one-core budget actually used); "(k/n)": k of n
+    seeds reached the level. Rows are (algorithm and its non-default settings, deck, N).
+    """
     rows: dict[tuple, list[dict]] = {}
     for path in paths:
         r = json.loads(Path(path).read_text())
-        rows.setdefault((r["algo"], r["env_kwargs"].get("layout"), r["env_kwargs"].get("num_agents")), []).append(r)
-    print("| algo | deck | N | seeds | final success (sampled) | final (greedy) | min to 90 % | min to 95 % | frames |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for (algo, layout, n), rs in sorted(rows.items()):
-        fin = [r["sampled"]["final_success"]["mean"] for r in rs]
-        fin_g = [r["greedy"]["final_success"]["mean"] for r in rs]
+        key = (_variant(r), r["env_kwargs"].get("layout"), r["env_kwargs"].get("num_agents"))
+        rows.setdefault(key, []).append(r)
+    print("| run | deck | N | seeds | training min | final success (sampled) | final (greedy) | min to 90 % "
+          "| min to 95 % | frames |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for (variant, layout, n), rs in sorted(rows.items()):
+        last = [r["curve"][-1] for r in rs]
 
-        def tt(key, rs=rs):
-            t = [r["sampled"][key]["minutes"] if r["sampled"][key] else None for r in rs]
-            reached = [x for x in t if x is not None]
-            return f"{np.mean(reached):.1f} ({len(reached)}/{len(t)})" if reached else f"- (0/{len(t)})"
+        def tt(level, rs=rs):
+            hits = [p for p in (_first(r["curve"], level) for r in rs) if p is not None]
+            if not hits:
+                return f"- (0/{len(rs)})"
+            cpu = [h["cpu_minutes"] for h in hits if h.get("cpu_minutes") is not None]
+            cpu_text = f", {np.mean(cpu):.1f} CPU" if len(cpu) == len(hits) else ""
+            return f"{np.mean([h['minutes'] for h in hits]):.1f}{cpu_text} ({len(hits)}/{len(rs)})"
 
-        frames = int(np.mean([r["curve"][-1]["frames"] for r in rs]))
-        print(f"| {algo} | {layout} | {n} | {len(rs)} | {np.mean(fin):.3f} | {np.mean(fin_g):.3f} | {tt('time_to_90')} "
-              f"| {tt('time_to_95')} | {frames:,} |")  # fmt: skip
+        print(f"| {variant} | {layout} | {n} | {len(rs)} | {np.mean([p['minutes'] for p in last]):.1f} "
+              f"| {np.mean([p['sampled']['success_rate']['mean'] for p in last]):.3f} "
+              f"| {np.mean([p['greedy']['success_rate']['mean'] for p in last]):.3f} | {tt(0.90)} | {tt(0.95)} "
+              f"| {int(np.mean([p['frames'] for p in last])):,} |")  # fmt: skip
 
 
 def main() -> None:

@@ -68,12 +68,15 @@ class LearningCurve:
         self.points: list[dict[str, Any]] = []
         self._start: float | None = None
         self._eval_s = 0.0
+        self._cpu_start = 0.0
+        self._eval_cpu_s = 0.0
         self._next_eval = self.eval_every_s
 
     def start(self) -> None:
         """Start the training clock (the first :meth:`step` starts it if this was not called)."""
         if self._start is None:
             self._start = time.perf_counter()
+            self._cpu_start = time.process_time()
 
     @property
     def train_seconds(self) -> float:
@@ -81,6 +84,17 @@ class LearningCurve:
         if self._start is None:
             return 0.0
         return time.perf_counter() - self._start - self._eval_s
+
+    @property
+    def train_cpu_seconds(self) -> float:
+        """CPU seconds of this process since :meth:`start`, less the evaluations' (all threads).
+
+        On a machine shared with other work this, not the wall clock, is the "one core" budget a
+        single-threaded run has used.
+        """
+        if self._start is None:
+            return 0.0
+        return time.process_time() - self._cpu_start - self._eval_cpu_s
 
     @property
     def spent(self) -> bool:
@@ -100,8 +114,9 @@ class LearningCurve:
             return False
         while self._next_eval <= t:
             self._next_eval += self.eval_every_s
-        t_eval = time.perf_counter()
-        point: dict[str, Any] = {"frames": int(frames), "minutes": t / 60.0, "load_average": os.getloadavg()[0]}
+        t_eval, cpu_eval = time.perf_counter(), time.process_time()
+        point: dict[str, Any] = {"frames": int(frames), "minutes": t / 60.0,
+                                 "cpu_minutes": self.train_cpu_seconds / 60.0, "load_average": os.getloadavg()[0]}  # fmt: skip
         seed = self.eval_seed + len(self.points)
         for mode in self.modes:
             ev = evaluate_deck(policies(mode), self.env_kwargs, n_episodes=self.eval_episodes, seed=seed,
@@ -111,6 +126,7 @@ class LearningCurve:
         point.update(extra or {})
         self.points.append(point)
         self._eval_s += time.perf_counter() - t_eval
+        self._eval_cpu_s += time.process_time() - cpu_eval
         if self.verbose:
             print(self.describe(point), flush=True)
         if self.out is not None:
@@ -133,14 +149,15 @@ class LearningCurve:
             f"{point[mode]['success_rate']['ci95_high']:.3f}]"
             for mode in self.modes
         )  # fmt: skip
-        return (f"{self.label} {point['minutes']:6.1f} min {point['frames']:>10,d} frames  success {per_mode}  "
+        return (f"{self.label} {point['minutes']:6.1f} min ({point['cpu_minutes']:.1f} CPU) {point['frames']:>10,d} frames"
+                f"  success {per_mode}  "
                 f"load {point['load_average']:.2f}").strip()  # fmt: skip
 
     def time_to(self, success: float, mode: str = "sampled") -> dict[str, float] | None:
-        """Training minutes and frames of the first point whose mean success reaches ``success``."""
+        """Training minutes (wall and CPU) and frames of the first point whose mean success reaches ``success``."""
         for p in self.points:
             if p[mode]["success_rate"]["mean"] >= success:
-                return {"minutes": p["minutes"], "frames": p["frames"]}
+                return {"minutes": p["minutes"], "cpu_minutes": p.get("cpu_minutes"), "frames": p["frames"]}
         return None
 
     def summary(self) -> dict[str, Any]:

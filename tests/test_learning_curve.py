@@ -42,7 +42,8 @@ def test_the_clock_excludes_evaluations_and_points_follow_the_schedule(tmp_path)
     # count them, so the points sit on the 0.2 s schedule
     for k, m in enumerate(minutes[:3]):
         assert 0.2 * (k + 1) <= m * 60 < 0.2 * (k + 1) + 0.1, (k, m * 60)
-    for p in curve.points:
+    for p in curve.points:  # sleeping costs no CPU: the CPU clock stays far behind the wall clock
+        assert 0.0 <= p["cpu_minutes"] < 0.5 * p["minutes"]
         assert set(p["sampled"]) == set(p["greedy"]) == {"success_rate", "cumulative_reward_mean", "collisions"}
     summary = curve.summary()
     assert summary["sampled"]["final_success"] == curve.points[-1]["sampled"]["success_rate"]
@@ -66,8 +67,8 @@ def test_time_to_finds_the_first_point_reaching_the_level():
     curve = LearningCurve(ENV_KWARGS, budget_s=10, eval_every_s=1, modes=("sampled",))
     for frames, minutes, s in ((10, 1.0, 0.5), (20, 2.0, 0.92), (30, 3.0, 0.96), (40, 4.0, 0.91)):
         curve.points.append({"frames": frames, "minutes": minutes, "sampled": {"success_rate": {"mean": s}}})
-    assert curve.time_to(0.90) == {"minutes": 2.0, "frames": 20}
-    assert curve.time_to(0.95) == {"minutes": 3.0, "frames": 30}
+    assert curve.time_to(0.90) == {"minutes": 2.0, "cpu_minutes": None, "frames": 20}
+    assert curve.time_to(0.95) == {"minutes": 3.0, "cpu_minutes": None, "frames": 30}
     assert curve.time_to(0.99) is None
 
 
