@@ -109,8 +109,55 @@ def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: flo
         "rejected": {"server": stats["rejected"], "client": figures.get("rejected_by_client")},
         "episodes": episodes,
         "events": stats["events"],
+        "compute_alone": compute_alone(task),
     }
     return result
+
+
+def compute_alone(task: str, n: int = 3000) -> dict:
+    """The two sides' per-cycle work timed in a tight loop in this process, no network, no
+    waiting: what the cycle costs when nothing else competes for the core (medians, us)."""
+    import copy
+
+    from embodied_algos.rtlink import protocol as P
+    from embodied_algos.rtlink.client import mirror_for_control
+    from embodied_envs.insertion.gym_env import InsertionGymEnv
+
+    env = InsertionGymEnv(task=task.lower(), obs_mode="state")
+    try:
+        obs, _ = env.reset(seed=10_001)
+        sim = env.sim
+        m, d, ctrl = sim._m, sim._d, sim.controller
+        d2 = copy.copy(d)
+        c2 = copy.deepcopy(ctrl, memo={id(m): m, id(d): d2})
+        c2.begin_period(*ctrl.site_pose(), 0.05)
+        st = P.new(P.STATE)
+        st["q"], st["dq"] = d.qpos[sim._arm_qpos], d.qvel[sim._arm_dof]
+        data = P.encode(st, 1, 1, 0)
+        cmd = P.new(P.COMMAND)
+        times = np.empty(n)
+        for i in range(n):
+            t = time.perf_counter_ns()
+            rec = P.decode(data)
+            mirror_for_control(m, d2, sim._arm_qpos, sim._arm_dof, rec["q"], rec["dq"])
+            c2.apply(0.5)
+            cmd["cycle"], cmd["tau"] = i, c2.tau
+            P.encode(cmd, 1, i, 0)
+            times[i] = time.perf_counter_ns() - t
+        t = time.perf_counter_ns()
+        steps = 0
+        for _ in range(20):  # the server's physics: the env's own period, per 1 ms substep
+            obs, _, term, trunc, _ = env.step(obs["plan_action"])
+            steps += 1
+            if term or trunc:
+                break
+        physics = (time.perf_counter_ns() - t) / (steps * sim.n_substeps)
+    finally:
+        env.close()
+    return {"client_cycle_us": float(np.median(times) / 1e3), "client_cycle_p99_us": float(np.percentile(times, 99) / 1e3),
+            "server_substep_in_process_us": physics / 1e3,
+            "note": "client: decode + mirror + TaskSpaceImpedance.apply + encode; server: one 1 ms substep of "
+                    "InsertionEnv.step_physics with its own controller (the in-process env)"}
 
 
 def _std(s: dict) -> float | None:
