@@ -94,7 +94,7 @@ def _first(curve: list[dict], level: float) -> dict | None:
     return next((p for p in curve if p["sampled"]["success_rate"]["mean"] >= level), None)
 
 
-def summary(paths: list[str]) -> None:
+def summary(paths: list[str]) -> str:
     """A markdown table over result files: final success and time-to-90/95 % (mean over seeds).
 
     Times are training wall-clock minutes, with the process's CPU minutes where the run recorded
@@ -104,11 +104,12 @@ def summary(paths: list[str]) -> None:
     rows: dict[tuple, list[dict]] = {}
     for path in paths:
         r = json.loads(Path(path).read_text())
+        if "curve" not in r:  # not a learning run (e.g. a lambda_probe.json beside it)
+            continue
         key = (_variant(r), r["env_kwargs"].get("layout"), r["env_kwargs"].get("num_agents"))
         rows.setdefault(key, []).append(r)
-    print("| run | deck | N | seeds | training min | final success (sampled) | final (greedy) | min to 90 % "
-          "| min to 95 % | frames |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    lines = ["| run | deck | N | seeds | training min | final success (sampled) | final (greedy) | min to 90 % "
+             "| min to 95 % | frames |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for (variant, layout, n), rs in sorted(rows.items()):
         last = [r["curve"][-1] for r in rs]
 
@@ -120,10 +121,11 @@ def summary(paths: list[str]) -> None:
             cpu_text = f", {np.mean(cpu):.1f} CPU" if len(cpu) == len(hits) else ""
             return f"{np.mean([h['minutes'] for h in hits]):.1f}{cpu_text} ({len(hits)}/{len(rs)})"
 
-        print(f"| {variant} | {layout} | {n} | {len(rs)} | {np.mean([p['minutes'] for p in last]):.1f} "
-              f"| {np.mean([p['sampled']['success_rate']['mean'] for p in last]):.3f} "
-              f"| {np.mean([p['greedy']['success_rate']['mean'] for p in last]):.3f} | {tt(0.90)} | {tt(0.95)} "
-              f"| {int(np.mean([p['frames'] for p in last])):,} |")  # fmt: skip
+        lines.append(f"| {variant} | {layout} | {n} | {len(rs)} | {np.mean([p['minutes'] for p in last]):.1f} "
+                     f"| {np.mean([p['sampled']['success_rate']['mean'] for p in last]):.3f} "
+                     f"| {np.mean([p['greedy']['success_rate']['mean'] for p in last]):.3f} | {tt(0.90)} | {tt(0.95)} "
+                     f"| {int(np.mean([p['frames'] for p in last])):,} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -145,9 +147,13 @@ def main() -> None:
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE",
                         help="extra deck kwargs, e.g. shaping:5.0")
     parser.add_argument("--summary", nargs="+", metavar="JSON", help="print a table over result files and exit")
+    parser.add_argument("--summary-out", default=None, help="also write that table to this file")
     args = parser.parse_args()
     if args.summary:
-        summary(args.summary)
+        table = summary(sorted(args.summary))
+        print(table, end="")
+        if args.summary_out:
+            Path(args.summary_out).write_text(table)
         return
     import torch
 

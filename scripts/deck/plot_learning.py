@@ -48,7 +48,7 @@ def plot(deck: str, n: int, runs: list[tuple[str, dict]], out: Path) -> Path:
             ax.fill_between(x, [v["ci95_low"] for v in s], [v["ci95_high"] for v in s], color=colour, alpha=0.15)
             if all("greedy" in p for p in curve):
                 ax.plot(x, [p["greedy"]["success_rate"]["mean"] for p in curve], color=colour, ls="--", lw=1)
-    for ax, xlabel in ((axes[0], "training minutes (one core; evaluations not counted)"),
+    for ax, xlabel in ((axes[0], "training wall-clock minutes (evaluations not counted)"),
                        (axes[1], "training frames (thousands of deck-steps)")):  # fmt: skip
         ax.axhline(0.95, color="grey", ls=":", lw=1)
         ax.set_xlabel(xlabel)
