@@ -85,8 +85,9 @@ def run_baseline(args, env_kwargs: dict, params: dict, meta: dict) -> dict:
 
 def _variant(run: dict) -> str:
     """The algorithm and whatever the run set besides the defaults (e.g. ``shared_reward=agent``)."""
-    skip = {"D_target", "torch_threads"}
-    extra = [f"{k}={v}" for k, v in sorted(run.get("hyperparams", {}).items()) if k not in skip]
+    defaults = {"D_target": 2.0}  # the benchmark's own D_target; other values name the variant
+    extra = [f"{k}={v}" for k, v in sorted(run.get("hyperparams", {}).items())
+             if k != "torch_threads" and defaults.get(k, object()) != v]  # fmt: skip
     return " ".join([run["algo"], *extra])
 
 
