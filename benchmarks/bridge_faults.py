@@ -106,6 +106,7 @@ def _flood(server: ServerProcess, seed: int) -> dict:
     stop, sent = threading.Event(), [0]
 
     def flood():
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the policy thread's priority
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         rng = np.random.default_rng(0)
         while not stop.is_set():

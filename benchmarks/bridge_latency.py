@@ -36,7 +36,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from benchmarks.results_io import write_json  # noqa: E402
 from embodied_algos.rtlink.launch import ServerProcess  # noqa: E402
-from embodied_algos.rtlink.timing import machine_load  # noqa: E402
+from embodied_algos.rtlink.timing import cpu_shares, machine_load  # noqa: E402
 
 TARGET_RTT_P99_US = 300.0
 TARGET_ANSWERED = 0.999
@@ -80,7 +80,7 @@ def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: flo
         "what": "robot link on loopback: the planner through embodied_algos.rtlink, episodes back to back",
         "command": "python benchmarks/bridge_latency.py " + " ".join(sys.argv[1:]),
         "task": task, "seconds_moving": stats["moving_seconds"], "wall_seconds": round(wall, 1),
-        "machine_before": before, "machine_after": after,
+        "machine_before": before, "machine_after": after, "cpu_shares_during": cpu_shares(before, after),
         "scheduling": {"server": stats["tuning"], "control_process": figures.get("control_process")},
         "targets": {"rtt_p99_us": TARGET_RTT_P99_US, "answered_share": TARGET_ANSWERED},
         "figures": {

@@ -68,8 +68,26 @@ def machine_load() -> dict[str, Any]:
         rt = open("/sys/kernel/realtime").read().strip() == "1"
     except OSError:
         rt = False
+    cpu = None
+    try:  # user nice system idle iowait irq softirq steal (jiffies, all CPUs)
+        cpu = [int(x) for x in open("/proc/stat").readline().split()[1:9]]
+    except (OSError, ValueError):
+        pass
     return {"loadavg_1_5_15": [round(x, 2) for x in la], "cpus": os.cpu_count(),
-            "kernel": " ".join(os.uname()[2:4]), "preempt_rt": rt, "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+            "kernel": " ".join(os.uname()[2:4]), "preempt_rt": rt, "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "proc_stat_cpu": cpu}
+
+
+def cpu_shares(before: dict, after: dict) -> dict[str, float] | None:
+    """Shares of the CPU time between two :func:`machine_load` calls: busy, idle and steal (time
+    the hypervisor ran something else on this VM's virtual CPUs)."""
+    a, b = before.get("proc_stat_cpu"), after.get("proc_stat_cpu")
+    if not a or not b:
+        return None
+    d = [y - x for x, y in zip(a, b)]
+    total = sum(d) or 1
+    return {"busy": round((d[0] + d[1] + d[2] + d[5] + d[6]) / total, 4), "idle": round((d[3] + d[4]) / total, 4),
+            "steal": round(d[7] / total, 4)}
 
 
 #: the SCHED_FIFO priority the robot server and the 1 kHz controller thread ask for by default

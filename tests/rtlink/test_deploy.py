@@ -42,7 +42,8 @@ def test_at_one_percent_loss_the_episode_still_succeeds(tolerant_server):
         result = deploy("planner", "127.0.0.1", proxy.port, episodes=1, seed=SEEDS[0], out=False, progress=False)
     finally:
         report = proxy.stop()
-    assert result["episodes"][0]["success"] == 1.0
+    episode = result["episodes"][0]
+    assert episode["success"] == 1.0, (episode, result["link"]["stops"], result["link"]["answered_share"])
     assert sum(report["dropped"].values()) > 10 and sum(report["duplicated"].values()) > 0
     link = result["link"]
     assert link["server"]["missed_total"] > 0  # the losses were felt ...
@@ -51,29 +52,49 @@ def test_at_one_percent_loss_the_episode_still_succeeds(tolerant_server):
     assert rejected["duplicate"] > 0 and rejected["out_of_order"] > 0
 
 
-def test_a_burst_of_lost_cycles_and_a_killed_control_pc_stop_the_robot(server):
-    """One env (through a proxy) for two faults: 30 lost commands in a row in an episode, then the
-    control process killed in the middle of the next one."""
+def _until_done(env, obs, steps=None):
+    info, n, done = {}, 0, False
+    while not done and (steps is None or n < steps):
+        obs, _, terminated, truncated, info = env.step(obs["plan_action"])
+        done, n = terminated or truncated, n + 1
+    return obs, info, done
+
+
+def test_a_burst_of_lost_cycles_stops_the_robot_and_the_client_reports_it(server):
+    from embodied_algos.rtlink.client import LinkGymEnv
+
+    for _attempt in range(3):  # a stall of the loaded machine may stop the robot before the burst
+        proxy = Proxy(server.port, "--burst-after", "400", "--burst-len", "30")
+        since = time.time()
+        env = LinkGymEnv("127.0.0.1", proxy.port, "rj45")
+        try:
+            obs, _ = env.reset(seed=SEEDS[0])
+            _, info, _ = _until_done(env, obs)
+            stops = env.control.figures()["stops"]
+        finally:
+            env.close()
+            report = proxy.stop()
+        if report["burst_dropped"] > 0:
+            break
+    assert report["burst_dropped"] > 0, report  # (the robot stops after 20 of them, or sooner)
+    assert info["stop_reason"] == "link_lost" and not info["is_success"]  # the client reports it
+    assert [s["reason"] for s in stops] == ["link_lost"]
+    events = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= since]
+    assert events and events[0]["reason"] == "link_lost"
+
+
+def test_killing_the_control_pc_mid_episode_stops_the_robot(server):
     from embodied_algos.rtlink.client import LinkGymEnv
     from embodied_algos.rtlink.protocol import LinkError
 
-    proxy = Proxy(server.port, "--burst-after", "400", "--burst-len", "30")
-    since = time.time()
-    env = LinkGymEnv("127.0.0.1", proxy.port, "rj45")
+    env = LinkGymEnv("127.0.0.1", server.port, "rj45")
     try:
-        obs, _ = env.reset(seed=SEEDS[0])
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(obs["plan_action"])
-            done = terminated or truncated
-        assert info["stop_reason"] == "link_lost" and not info["is_success"]  # the client reports it
-        assert [s["reason"] for s in env.control.figures()["stops"]] == ["link_lost"]
-        stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= since]
-        assert stops and stops[0]["reason"] == "link_lost"
-
-        obs, _ = env.reset(seed=SEEDS[0])  # acknowledges the stop first
-        for _ in range(5):
-            obs, *_ = env.step(obs["plan_action"])
+        for _attempt in range(3):  # a running episode to kill (a stall may have stopped the first)
+            obs, _ = env.reset(seed=SEEDS[0])
+            obs, info, done = _until_done(env, obs, steps=5)
+            if not done:
+                break
+        assert not done, info
         killed = time.time()
         os.kill(env.control.proc.pid, signal.SIGKILL)  # the process that talks to the robot
         with pytest.raises(LinkError):
@@ -81,8 +102,6 @@ def test_a_burst_of_lost_cycles_and_a_killed_control_pc_stop_the_robot(server):
         time.sleep(0.3)
     finally:
         env.close()
-        report = proxy.stop()
-    assert report["burst_dropped"] > 0  # (the robot stops after 20, or sooner with a miss of the machine's own)
     stops = [e for e in server.events() if e["event"] == "robot_stopped" and e["wall"] >= killed - 0.1]
     assert stops and stops[0]["reason"] == "link_lost", stops
     assert stops[0]["wall"] - killed < 0.25  # 20 cycles (20 ms) on an idle machine; generous here
@@ -97,6 +116,7 @@ def test_garbage_during_an_episode_changes_nothing(tolerant_server):
     sent = [0]
 
     def flood():
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the policy thread's priority
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         rng = np.random.default_rng(1)
         while not stop.is_set():

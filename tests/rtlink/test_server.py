@@ -49,7 +49,8 @@ def _command(cycle: int, tau: np.ndarray) -> np.ndarray:
     return rec
 
 
-def test_bad_commands_are_counted_and_never_move_the_robot(server):
+def test_bad_commands_are_counted_and_never_move_the_robot(tolerant_server):
+    server = tolerant_server  # counts, not stops: a scheduler stall must not end the motion
     link = LinkClient("127.0.0.1", server.port)
     try:
         link.hello()
