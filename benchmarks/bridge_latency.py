@@ -108,6 +108,7 @@ def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: flo
                           "misses_by_substep": stats["misses_by_substep"]},
         "rejected": {"server": stats["rejected"], "client": figures.get("rejected_by_client")},
         "episodes": episodes,
+        "stalls_over_2ms": stats["stalls_over_2ms"],
         "events": stats["events"],
         "compute_alone": compute_alone(task),
     }

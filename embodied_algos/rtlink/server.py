@@ -223,6 +223,7 @@ class RobotServer:
         self.physics_us = Series()
         self.miss_flags = Series()
         self.substeps = Series()
+        self.stalls: list[dict[str, Any]] = []  # cycles that left more than 2 ms late
         self._t_cmd_done = 0
         self._hold: _HoldAtStop | None = None
         self._quat = np.zeros(4)
@@ -510,6 +511,9 @@ class RobotServer:
         if self.record:
             self.late_us.add(late / 1e3)
             self.substeps.add(substep)
+            if late > 2 * self.cycle_ns and len(self.stalls) < 1000:  # where the long ones happen
+                self.stalls.append({"late_us": round(late / 1e3), "episode": self.episode,
+                                    "step": self.steps_done, "substep": substep, "t": round(time.time() - self.started, 3)})
         self._awaiting = self.tick
         self._cmd = None
         deadline = self._sent_ns + self.deadline_ns
@@ -644,7 +648,7 @@ class RobotServer:
             "rtt": summary(rtt), "rtt_over_300us_share": share_over(rtt, 300.0),
             "tick_lateness": summary(self.late_us.values()),
             "server_physics": summary(self.physics_us.values()),
-            "schedule_slips": self.slips, "rejected": dict(self.rejects.counts),
+            "schedule_slips": self.slips, "stalls_over_2ms": self.stalls, "rejected": dict(self.rejects.counts),
             "rejected_last": dict(self.rejects.last), "stop_events": self.stop_events,
             "episodes": self.episode, "events": self.events,
         }
