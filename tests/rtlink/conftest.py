@@ -18,6 +18,8 @@ from tests.rtlink.helpers import Server  # noqa: E402
 
 #: the planner succeeds on both in-process (well clear of a tipping point)
 SEEDS = (10001, 10002)
+#: a force reflex at 3 N (no mating force, which must stay below it): the arm's first push trips it
+REFLEX_KWARGS = ("force_limit:3.0", "latch_force:None")
 
 
 @pytest.fixture(scope="session")
@@ -25,7 +27,8 @@ def _servers(tmp_path_factory):
     from embodied_algos.residual_sac.evaluation import evaluate_insertion
 
     tmp = tmp_path_factory.mktemp("robot_servers")
-    started = [Server(tmp, "RJ45", extra, wait=False) for extra in ((), ("--miss-limit", "250"))]
+    extras = ((), ("--miss-limit", "250"), ("--env-kwargs", *REFLEX_KWARGS))
+    started = [Server(tmp, "RJ45", extra, wait=False) for extra in extras]
     try:
         reference = evaluate_insertion("planner", "embodied_envs/RJ45InsertionState-v0", {}, n_episodes=len(SEEDS),
                                        seed=SEEDS[0], algo="planner", out=None, progress=False)
@@ -45,6 +48,12 @@ def server(_servers):
 @pytest.fixture(scope="session")
 def tolerant_server(_servers):
     return _servers[0][1]
+
+
+@pytest.fixture(scope="session")
+def reflex_server(_servers):
+    """A server whose env has a 3 N force reflex."""
+    return _servers[0][2]
 
 
 @pytest.fixture(scope="session")

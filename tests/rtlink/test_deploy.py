@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from embodied_algos.rtlink.deploy import deploy
-from tests.rtlink.conftest import SEEDS
+from tests.rtlink.conftest import REFLEX_KWARGS, SEEDS
 from tests.rtlink.helpers import Proxy
 
 
@@ -34,6 +34,20 @@ def test_the_planner_scores_through_the_link_as_in_process(tolerant_server, in_p
     assert link["answered_share"] > 0.5, link["answered_share"]  # generous: a loaded machine
     assert link["rtt_as_measured_by_server"]["count"] > 0 and link["stops"] == []
     assert result["env_id"] == "embodied_envs/RJ45InsertionState-v0"
+
+
+def test_the_simulators_force_reflex_stops_the_robot_through_the_link(reflex_server):
+    from embodied_algos.cli import parse_kv_pairs
+
+    since = time.time()
+    result = deploy("planner", "127.0.0.1", reflex_server.port, episodes=1, seed=SEEDS[0], out=False,
+                    progress=False, env_kwargs=parse_kv_pairs(REFLEX_KWARGS))
+    episode = result["episodes"][0]
+    assert episode["stop_reason"] == "reflex" and episode["reflex"] == 1.0 and episode["success"] == 0.0
+    assert result["stops"] == {"reflex": 1} and [s["reason"] for s in result["link"]["stops"]] == ["reflex"]
+    assert episode["peak_ext_force"] > 3.0  # what tripped it
+    events = [e for e in reflex_server.events() if e["event"] == "robot_stopped" and e["wall"] >= since]
+    assert events and events[0]["reason"] == "reflex"
 
 
 def test_at_one_percent_loss_the_episode_still_succeeds(tolerant_server):
