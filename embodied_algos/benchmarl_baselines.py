@@ -74,7 +74,6 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from embodied_algos.edpf_bdr.config import EDPFConfig
-from embodied_algos.learning_curve import BudgetSpent
 from embodied_envs.deck.torchrl_env import GROUP
 from embodied_envs.integrations.benchmarl import DeckSwarmTask
 from embodied_envs.typechecks import is_int, is_number
@@ -349,6 +348,12 @@ def _benchmarl_tqdm(enabled: bool) -> Iterator[None]:
 
 
 # ---------------------------------------------------------------------------- training
+class BudgetSpent(Exception):
+    """Raised by a callback inside BenchMARL's loop to end a run on a wall-clock budget
+    (:class:`~embodied_algos.learning_curve.BenchMARLCurveCallback`); :func:`train_baseline`
+    catches it, keeps the checkpoint the callback wrote and records ``status: budget_spent``."""
+
+
 class IterationTimer(Callback):
     """Records the wall-clock time and the frame count at the end of every training iteration.
 

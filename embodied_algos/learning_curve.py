@@ -8,8 +8,8 @@ the evaluation schedule. Evaluation episode ``k`` of every run uses seed ``eval_
 deck's draws are counter-based, so two algorithms' points at the same index face the same requests.
 
 EDPF-BDR calls :meth:`LearningCurve.step` from its own loop; BenchMARL's algorithms get the
-:class:`BenchMARLCurveCallback`, which ends the experiment through :class:`BudgetSpent` once the
-wall-clock budget is used up.
+:class:`BenchMARLCurveCallback`, which ends the experiment through
+:class:`~embodied_algos.benchmarl_baselines.BudgetSpent` once the wall-clock budget is used up.
 """
 
 from __future__ import annotations
@@ -25,14 +25,12 @@ from typing import Any
 from benchmarl.experiment.callback import Callback
 from tensordict import TensorDictBase
 
+from embodied_algos.benchmarl_baselines import BenchMARLDeckPolicy, BudgetSpent
 from embodied_algos.evaluation import DeckPolicy, evaluate_deck
+from embodied_envs.deck.torchrl_env import GROUP
 
 #: evaluation modes: the executed (sampled) policy and its most likely action
 EVAL_MODES = ("sampled", "greedy")
-
-
-class BudgetSpent(Exception):
-    """Raised inside BenchMARL's loop when the curve's wall-clock budget is used up."""
 
 
 class LearningCurve:
@@ -178,7 +176,8 @@ class BenchMARLCurveCallback(Callback):
 
     BenchMARL pickles its callbacks when the experiment is set up; this one holds only the curve
     (plain data) until training starts. ``on_train_end`` runs once per iteration for the deck's
-    single group; when the budget is spent it raises :class:`BudgetSpent`, which
+    single group; when the budget is spent it raises
+    :class:`~embodied_algos.benchmarl_baselines.BudgetSpent`, which
     :func:`~embodied_algos.benchmarl_baselines.train_baseline` catches to end the run cleanly.
     """
 
@@ -190,9 +189,6 @@ class BenchMARLCurveCallback(Callback):
         self.curve.start()
 
     def on_train_end(self, training_td: TensorDictBase, group: str) -> None:
-        from embodied_algos.benchmarl_baselines import BenchMARLDeckPolicy
-        from embodied_envs.deck.torchrl_env import GROUP
-
         exp = self.experiment
         obs_dim = exp.observation_spec[GROUP, "observation_flat"].shape[-1]
 
