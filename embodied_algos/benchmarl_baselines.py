@@ -245,8 +245,31 @@ def _mlp_parameters(n_in: int, cells: list[int], n_out: int) -> int:
     return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
 
 
-def baseline_parameters(algo: str, task_config: dict[str, Any], actor_cells: list[int],
-                        critic_cells: list[int]) -> int:  # fmt: skip
+@dataclasses.dataclass(frozen=True)
+class DeckDims:
+    """The sizes of one deck configuration that the networks' parameter counts depend on."""
+
+    n_agents: int
+    view_side: int
+    frame_stack: int
+    state_dim: int
+
+    @classmethod
+    def of(cls, task_config: dict[str, Any]) -> DeckDims:
+        from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
+
+        core = DeckSwarmTorchEnv(num_envs=1, **task_config).core
+        return cls(core.num_agents, 2 * core.cfg.view_radius + 1, core.cfg.frame_stack, core.state_dim)
+
+    @property
+    def flat_observation(self) -> int:
+        """Length of the flat observation BenchMARL's networks see (stacked view, then proprio)."""
+        from embodied_envs.deck.observations import NUM_CHANNELS, NUM_PROPRIO
+
+        return self.frame_stack * NUM_CHANNELS * self.view_side**2 + NUM_PROPRIO
+
+
+def baseline_parameters(algo: str, dims: DeckDims, actor_cells: list[int], critic_cells: list[int]) -> int:
     """Trainable parameters of BenchMARL's ``algo`` on the deck (what its loss module optimises).
 
     MAPPO: a shared actor MLP on the flat observation and a centralised critic MLP on the global
@@ -256,13 +279,8 @@ def baseline_parameters(algo: str, task_config: dict[str, Any], actor_cells: lis
     the parameters of the real experiments.
     """
     from embodied_envs.deck.core import NUM_ACTIONS
-    from embodied_envs.deck.observations import NUM_CHANNELS, NUM_PROPRIO
-    from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
-    env = DeckSwarmTorchEnv(num_envs=1, **task_config)
-    side = 2 * env.core.cfg.view_radius + 1
-    n, state = env.core.num_agents, env.core.state_dim
-    obs = env.core.cfg.frame_stack * NUM_CHANNELS * side * side + NUM_PROPRIO
+    n, state, obs = dims.n_agents, dims.state_dim, dims.flat_observation
     actor = _mlp_parameters(obs, actor_cells, NUM_ACTIONS)
     if algo == "mappo":
         return actor + _mlp_parameters(state, critic_cells, 1)
@@ -273,17 +291,14 @@ def baseline_parameters(algo: str, task_config: dict[str, Any], actor_cells: lis
             + (state * embed + embed) + (embed + 1))  # fmt: skip
 
 
-def edpf_parameters(task_config: dict[str, Any]) -> int:
+def edpf_parameters(dims: DeckDims) -> int:
     """Parameters of EDPF-BDR's default networks (shared actor, critic, N individual nets) on the deck."""
     from embodied_algos.edpf_bdr.trainer import EDPFAgent
     from embodied_envs.deck.observations import NUM_CHANNELS
-    from embodied_envs.deck.torchrl_env import DeckSwarmTorchEnv
 
-    cfg = EDPFConfig()
-    env = DeckSwarmTorchEnv(num_envs=1, **{**task_config, "frame_stack": cfg.frame_stack})
-    side = 2 * env.core.cfg.view_radius + 1
-    agent = EDPFAgent(cfg, env.core.num_agents, (cfg.frame_stack, NUM_CHANNELS, side, side), env.core.state_dim)
-    return sum(p.numel() for p in agent.parameters())
+    cfg = EDPFConfig()  # its own frame stack; the global state does not depend on the stack
+    view_shape = (cfg.frame_stack, NUM_CHANNELS, dims.view_side, dims.view_side)
+    return sum(p.numel() for p in EDPFAgent(cfg, dims.n_agents, view_shape, dims.state_dim).parameters())
 
 
 def network_cells(algo: str, task_config: dict[str, Any], network: str = "default") -> dict[str, Any]:
@@ -297,25 +312,25 @@ def network_cells(algo: str, task_config: dict[str, Any], network: str = "defaul
     """
     if network not in NETWORKS:
         raise ValueError(f"network={network!r}; allowed: {', '.join(NETWORKS)}")
-    edpf = edpf_parameters(task_config)
+    dims = DeckDims.of(task_config)
+    edpf = edpf_parameters(dims)
 
     def cells(scale: float) -> tuple[list[int], list[int]]:
         return [round(c * scale) for c in ACTOR_CELLS], [round(c * scale) for c in CRITIC_CELLS]
+
+    def count(scale: float) -> int:
+        return baseline_parameters(algo, dims, *cells(scale))
 
     scale = 1.0
     if network == "matched":  # the count grows monotonically with the scale: bisect
         lo, hi = 0.05, 20.0
         for _ in range(60):
             mid = (lo + hi) / 2
-            if baseline_parameters(algo, task_config, *cells(mid)) < edpf:
-                lo = mid
-            else:
-                hi = mid
-        scale = min((lo, hi), key=lambda x: abs(baseline_parameters(algo, task_config, *cells(x)) - edpf))
+            lo, hi = (mid, hi) if count(mid) < edpf else (lo, mid)
+        scale = min((lo, hi), key=lambda x: abs(count(x) - edpf))
     actor, critic = cells(scale)
-    count = baseline_parameters(algo, task_config, actor, critic)
     return {"network": network, "actor_cells": actor, "critic_cells": critic if algo != "qmix" else None,
-            "parameters": count, "edpf_bdr_parameters": edpf, "ratio_to_edpf_bdr": count / edpf}  # fmt: skip
+            "parameters": count(scale), "edpf_bdr_parameters": edpf, "ratio_to_edpf_bdr": count(scale) / edpf}  # fmt: skip
 
 
 def _jsonable(obj: Any) -> Any:
