@@ -30,7 +30,7 @@ from results_io import write_json
 import embodied_algos  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
 from embodied_algos.cli import parse_kv_pairs
 from embodied_algos.edpf_bdr.config import build_config
-from embodied_algos.edpf_bdr.trainer import GROUP, EDPFTrainer
+from embodied_algos.edpf_bdr.trainer import EDPFTrainer
 from embodied_algos.learning_curve import BenchMARLCurveCallback, LearningCurve
 from embodied_envs.registration import DECK_ENV_ID
 
@@ -48,15 +48,8 @@ def run_edpf(args, env_kwargs: dict, params: dict, meta: dict) -> dict:
     curve.start()
     while trainer.frames < args.frames:
         last = trainer.train(trainer.frames + chunk)
-        agent, lam = trainer.agent, trainer.lam
-
-        def policies(mode, agent=agent, lam=lam):
-            def policy(td):
-                o = td[GROUP]
-                return agent.act(o["observation", "view"], o["observation", "proprio"], o["action_mask"], lam,
-                                 greedy=mode == "greedy")[0]  # fmt: skip
-
-            return policy
+        def policies(mode, lam=trainer.lam):
+            return trainer.agent.policy(lam, greedy=mode == "greedy")
 
         extra = {k: last.get(k) for k in ("success_rate", "D_current", "lambda", "entropy_shared", "entropy_indep",
                                           "explained_variance_shared", "explained_variance_indep")}  # fmt: skip

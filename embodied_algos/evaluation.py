@@ -86,6 +86,17 @@ def quantiles(values: np.ndarray, qs: tuple[float, ...] = (50.0, 95.0)) -> dict[
             for q in qs}  # fmt: skip
 
 
+def random_valid_policy(seed: int = 0) -> DeckPolicy:
+    """The uniformly random valid policy, the floor a deck policy is compared with (own generator)."""
+    gen = torch.Generator().manual_seed(seed)
+
+    def policy(td: TensorDictBase) -> torch.Tensor:
+        mask = td["agents", "action_mask"].float()
+        return torch.multinomial(mask.reshape(-1, mask.shape[-1]), 1, generator=gen).reshape(mask.shape[:-1])
+
+    return policy
+
+
 @torch.no_grad()
 def evaluate_deck(
     policy: DeckPolicy,

@@ -7,23 +7,13 @@ import json
 import time
 
 import pytest
-import torch
 
 from embodied_algos.benchmarl_baselines import find_checkpoint, read_run_config, train_baseline
+from embodied_algos.evaluation import random_valid_policy
 from embodied_algos.learning_curve import BenchMARLCurveCallback, LearningCurve
 from embodied_envs.integrations.benchmarl import DeckSwarmTask
 
 ENV_KWARGS = {"num_agents": 2, "max_cycles": 50, "request_window": [10, 20], "request_lead": [0, 5]}
-
-
-def _random(seed: int = 0):
-    gen = torch.Generator().manual_seed(seed)
-
-    def policy(td):
-        mask = td["agents", "action_mask"].float()
-        return torch.multinomial(mask.reshape(-1, mask.shape[-1]), 1, generator=gen).reshape(mask.shape[:-1])
-
-    return policy
 
 
 def test_the_clock_excludes_evaluations_and_points_follow_the_schedule(tmp_path):
@@ -34,7 +24,7 @@ def test_the_clock_excludes_evaluations_and_points_follow_the_schedule(tmp_path)
     added = []
     while not curve.spent:
         time.sleep(0.05)  # "training"
-        added.append(curve.step(100 * len(added), lambda mode: _random()))
+        added.append(curve.step(100 * len(added), lambda mode: random_valid_policy()))
     assert 3 <= len(curve.points) <= 4 and added.count(True) == len(curve.points)
     minutes = [p["minutes"] for p in curve.points]
     assert minutes == sorted(minutes)
@@ -58,7 +48,7 @@ def test_points_of_two_runs_face_the_same_episodes():
     b = LearningCurve(ENV_KWARGS, budget_s=10, eval_every_s=1, eval_episodes=3, modes=("sampled",))
     for curve in (a, b):
         for k in range(2):
-            curve.step(k, lambda mode: _random(7), force=True)
+            curve.step(k, lambda mode: random_valid_policy(7), force=True)
     assert [p["sampled"] for p in a.points] == [p["sampled"] for p in b.points]
     assert a.points[0]["sampled"] != a.points[1]["sampled"]  # different seeds, different episodes
 

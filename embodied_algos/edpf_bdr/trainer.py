@@ -157,6 +157,16 @@ class EDPFAgent(torch.nn.Module):
             action = torch.multinomial(flat, 1, generator=generator).reshape(probs.shape[:-1])
         return action, log_prob(probs, action), probs, v_ind
 
+    def policy(self, lam: float, greedy: bool = False, generator: torch.Generator | None = None):
+        """π_final at ``lam`` as a deck policy (tensordict of ``B`` decks -> ``(B, N)`` actions)."""
+
+        def act(td: TensorDict) -> torch.Tensor:
+            obs = td[GROUP]
+            return self.act(obs["observation", "view"], obs["observation", "proprio"], obs["action_mask"], lam,
+                            greedy=greedy, generator=generator)[0]  # fmt: skip
+
+        return act
+
 
 class EDPFTrainer:
     """Train EDPF-BDR on ``embodied_envs/DeckSwarm-v0``.
@@ -521,12 +531,4 @@ def load_run_agent(run_dir: str | Path) -> tuple[EDPFAgent, EDPFConfig, float, d
 def load_run_policy(run_dir: str | Path, greedy: bool = True, seed: int = 0):
     """A deck policy (tensordict -> ``(B, N)`` actions) of the run's π_final, and its env kwargs."""
     agent, _, lam, env_kwargs = load_run_agent(run_dir)
-    gen = torch.Generator().manual_seed(seed)
-
-    def policy(td: TensorDict) -> torch.Tensor:
-        obs = td[GROUP]
-        action, _, _, _ = agent.act(obs["observation", "view"], obs["observation", "proprio"],
-                                    obs["action_mask"], lam, greedy=greedy, generator=gen)  # fmt: skip
-        return action
-
-    return policy, env_kwargs
+    return agent.policy(lam, greedy=greedy, generator=torch.Generator().manual_seed(seed)), env_kwargs

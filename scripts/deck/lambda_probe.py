@@ -18,8 +18,8 @@ from pathlib import Path
 
 import torch
 
-from embodied_algos.edpf_bdr.trainer import GROUP, load_run_agent
-from embodied_algos.evaluation import evaluate_deck
+from embodied_algos.edpf_bdr.trainer import load_run_agent
+from embodied_algos.evaluation import evaluate_deck, random_valid_policy
 
 
 def main() -> None:
@@ -34,24 +34,12 @@ def main() -> None:
     torch.set_num_threads(1)
     agent, cfg, trained_lam, env_kwargs = load_run_agent(args.run)
     rows = []
-    floor_gen = torch.Generator().manual_seed(0)
-
-    def random_valid(td, gen=floor_gen):
-        mask = td[GROUP, "action_mask"].float()
-        return torch.multinomial(mask.reshape(-1, mask.shape[-1]), 1, generator=gen).reshape(mask.shape[:-1])
-
-    floor = evaluate_deck(random_valid, env_kwargs, n_episodes=args.episodes, seed=args.seed)["metrics"]
+    floor = evaluate_deck(random_valid_policy(0), env_kwargs, n_episodes=args.episodes, seed=args.seed)["metrics"]
     print(f"random valid policy: success {floor['success_rate']['mean']:.3f}, collisions {floor['collisions']['mean']:.1f}")
     for text in args.lambdas:
         lam = trained_lam if text == "trained" else float(text)
         for greedy in (False, True):
-            gen = torch.Generator().manual_seed(0)
-
-            def policy(td, lam=lam, greedy=greedy, gen=gen):
-                o = td[GROUP]
-                return agent.act(o["observation", "view"], o["observation", "proprio"], o["action_mask"], lam,
-                                 greedy=greedy, generator=gen)[0]  # fmt: skip
-
+            policy = agent.policy(lam, greedy=greedy, generator=torch.Generator().manual_seed(0))
             m = evaluate_deck(policy, env_kwargs, n_episodes=args.episodes, seed=args.seed)["metrics"]
             row = {"lambda": lam, "label": text, "mode": "greedy" if greedy else "sampled",
                    "success_rate": m["success_rate"], "collisions": m["collisions"]}  # fmt: skip
