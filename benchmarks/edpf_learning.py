@@ -31,7 +31,7 @@ import embodied_algos  # noqa: F401  (sets OMP_WAIT_POLICY before torch is impor
 from embodied_algos.cli import parse_kv_pairs
 from embodied_algos.edpf_bdr.config import build_config
 from embodied_algos.edpf_bdr.trainer import EDPFTrainer
-from embodied_algos.learning_curve import BenchMARLCurveCallback, LearningCurve
+from embodied_algos.learning_curve import BenchMARLCurveCallback, LearningCurve, first_reaching
 from embodied_envs.registration import DECK_ENV_ID
 
 ZOO = Path(__file__).resolve().parents[1] / "zoo_configs" / "edpf_bdr.yml"
@@ -84,10 +84,6 @@ def _variant(run: dict) -> str:
     return " ".join([run["algo"], *extra])
 
 
-def _first(curve: list[dict], level: float) -> dict | None:
-    return next((p for p in curve if p["sampled"]["success_rate"]["mean"] >= level), None)
-
-
 def summary(paths: list[str]) -> str:
     """A markdown table over result files: final success and time-to-90/95 % (mean over seeds).
 
@@ -108,7 +104,7 @@ def summary(paths: list[str]) -> str:
         last = [r["curve"][-1] for r in rs]
 
         def tt(level, rs=rs):
-            hits = [p for p in (_first(r["curve"], level) for r in rs) if p is not None]
+            hits = [p for p in (first_reaching(r["curve"], level) for r in rs) if p is not None]
             if not hits:
                 return f"- (0/{len(rs)})"
             cpu = [h["cpu_minutes"] for h in hits if h.get("cpu_minutes") is not None]

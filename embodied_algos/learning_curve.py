@@ -33,6 +33,11 @@ from embodied_envs.deck.torchrl_env import GROUP
 EVAL_MODES = ("sampled", "greedy")
 
 
+def first_reaching(points: list[dict[str, Any]], success: float, mode: str = "sampled") -> dict[str, Any] | None:
+    """The first point of a curve whose mean success in ``mode`` reaches ``success`` (None if none)."""
+    return next((p for p in points if p[mode]["success_rate"]["mean"] >= success), None)
+
+
 class LearningCurve:
     """Evaluate a training run on a wall-clock schedule that does not count its own evaluations.
 
@@ -153,10 +158,8 @@ class LearningCurve:
 
     def time_to(self, success: float, mode: str = "sampled") -> dict[str, float] | None:
         """Training minutes (wall and CPU) and frames of the first point whose mean success reaches ``success``."""
-        for p in self.points:
-            if p[mode]["success_rate"]["mean"] >= success:
-                return {"minutes": p["minutes"], "cpu_minutes": p.get("cpu_minutes"), "frames": p["frames"]}
-        return None
+        p = first_reaching(self.points, success, mode)
+        return None if p is None else {"minutes": p["minutes"], "cpu_minutes": p.get("cpu_minutes"), "frames": p["frames"]}
 
     def summary(self) -> dict[str, Any]:
         """The curve and its time-to-90 % / 95 % and final success per mode, as JSON-ready data."""
