@@ -21,10 +21,8 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -36,6 +34,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from benchmarks.results_io import write_json  # noqa: E402
 from embodied_algos.rtlink.launch import ProxyProcess, ServerProcess  # noqa: E402
+from embodied_algos.rtlink.proxy import GarbageFlood  # noqa: E402
 from embodied_algos.rtlink.timing import machine_load  # noqa: E402
 
 
@@ -103,37 +102,23 @@ def _flood(server: ServerProcess, seed: int) -> dict:
     from embodied_algos.rtlink.protocol import READY
 
     port = server.port
-    stop, sent = threading.Event(), [0]
-
-    def flood():
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the policy thread's priority
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        rng = np.random.default_rng(0)
-        while not stop.is_set():
-            sock.sendto(rng.bytes(int(rng.integers(0, 700))), ("127.0.0.1", port))
-            sent[0] += 1
-            if sent[0] % 50 == 0:
-                time.sleep(0.001)
-        sock.close()
-
     env = LinkGymEnv("127.0.0.1", port, "rj45")
-    thread = threading.Thread(target=flood, daemon=True)
+    flood = GarbageFlood(port, seed=0, max_len=700)
     try:
         obs, _ = env.reset(seed=seed)
         t0 = time.monotonic()
-        thread.start()
+        flood.start()
         done = False
         while not done:
             obs, _, terminated, truncated, info = env.step(obs["plan_action"])
             done = terminated or truncated
-        stop.set()
-        thread.join(5)
+        flood.stop()
         flood_s = time.monotonic() - t0
         figures = env.control.figures()
     finally:
-        stop.set()
+        flood.stop()
         env.close()
-    moving = {"datagrams": sent[0], "seconds": round(flood_s, 2), "rate_per_s": round(sent[0] / flood_s),
+    moving = {"datagrams": flood.sent, "seconds": round(flood_s, 2), "rate_per_s": round(flood.sent / flood_s),
               "episode_success": bool(info["is_success"]), "stop_reason": info["stop_reason"],
               "server_rejected": figures["server"]["rejected"]}
     # braked (READY): the arm must not move at all
@@ -144,17 +129,13 @@ def _flood(server: ServerProcess, seed: int) -> dict:
             link.acknowledge()
         link.start(seed)
         q0 = np.array(link.wait_state(1.0)["q"])
-        stop.clear()
-        sent[0] = 0
-        thread = threading.Thread(target=flood, daemon=True)
-        thread.start()
+        flood = GarbageFlood(port, seed=0, max_len=700).start()
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
             link.wait_state(0.5)
-        stop.set()
-        thread.join(5)
+        flood.stop()
         st = link.wait_state(1.0)
-        braked = {"datagrams": sent[0], "mode_after": int(st["mode"]) == READY,
+        braked = {"datagrams": flood.sent, "mode_after": int(st["mode"]) == READY,
                   "max_joint_change_rad": float(np.abs(np.array(st["q"]) - q0).max()),
                   "server_rejected": int(np.sum(st["rejected"]))}
     finally:

@@ -13,14 +13,18 @@ from __future__ import annotations
 import argparse
 import heapq
 import json
+import os
 import random
 import select
 import signal
 import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 UP, DOWN = "client_to_server", "server_to_client"
 
@@ -161,6 +165,41 @@ class LossyProxy:
         return {"faults": {**self.faults.__dict__, "directions": list(self.faults.directions)},
                 "forwarded": c.forwarded, "dropped": c.dropped, "duplicated": c.duplicated,
                 "reordered": c.reordered, "burst_dropped": c.burst_dropped}
+
+
+class GarbageFlood:
+    """Random datagrams (0 to ``max_len`` bytes, seeded) sent to ``host:port`` from a thread.
+
+    Tens of thousands a second, far more than the link's own traffic: what a robot must shrug off.
+    The thread drops itself to normal scheduling, so it never inherits a real-time priority from
+    the thread that starts it. :attr:`sent` counts the datagrams; :meth:`stop` is idempotent.
+    """
+
+    def __init__(self, port: int, seed: int = 0, max_len: int = 700, host: str = "127.0.0.1") -> None:
+        self.target, self.seed, self.max_len = (host, int(port)), int(seed), int(max_len)
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the policy thread's priority
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rng = np.random.default_rng(self.seed)
+        while not self._stop.is_set():
+            sock.sendto(rng.bytes(int(rng.integers(0, self.max_len))), self.target)
+            self.sent += 1
+            if self.sent % 50 == 0:
+                time.sleep(0.001)
+        sock.close()
+
+    def start(self) -> GarbageFlood:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(5)
 
 
 def main(argv: list[str] | None = None) -> int:

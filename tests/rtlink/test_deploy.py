@@ -6,13 +6,12 @@ from __future__ import annotations
 import os
 import signal
 import socket
-import threading
 import time
 
-import numpy as np
 import pytest
 
 from embodied_algos.rtlink.deploy import deploy
+from embodied_algos.rtlink.proxy import GarbageFlood
 from tests.rtlink.conftest import REFLEX_KWARGS, SEEDS
 from tests.rtlink.helpers import Proxy
 
@@ -126,39 +125,24 @@ def test_garbage_during_an_episode_changes_nothing(tolerant_server):
     from embodied_algos.rtlink.client import LinkGymEnv
 
     port = tolerant_server.port
-    stop = threading.Event()
-    sent = [0]
-
-    def flood():
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the policy thread's priority
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        rng = np.random.default_rng(1)
-        while not stop.is_set():
-            sock.sendto(rng.bytes(int(rng.integers(0, 600))), ("127.0.0.1", port))
-            sent[0] += 1
-            if sent[0] % 50 == 0:
-                time.sleep(0.001)  # tens of thousands of datagrams a second, far more than the link's own
-        sock.close()
-
     env = LinkGymEnv("127.0.0.1", port, "rj45")
-    thread = threading.Thread(target=flood, daemon=True)
+    flood = GarbageFlood(port, seed=1, max_len=600)
     try:
         obs, _ = env.reset(seed=SEEDS[1])
-        thread.start()
+        flood.start()
         done = False
         while not done:
             obs, _, terminated, truncated, info = env.step(obs["plan_action"])
             done = terminated or truncated
-        stop.set()
-        thread.join(5)
+        flood.stop()
         figures = env.control.figures()
     finally:
-        stop.set()
+        flood.stop()
         env.close()
-    assert sent[0] > 1000
+    assert flood.sent > 1000
     assert info["is_success"] and info["stop_reason"] is None
     rejected = figures["server"]["rejected"]
-    assert rejected["truncated"] + rejected["malformed"] > 0.3 * sent[0], (rejected, sent[0])
+    assert rejected["truncated"] + rejected["malformed"] > 0.3 * flood.sent, (rejected, flood.sent)
     assert tolerant_server.proc.poll() is None
 
 
