@@ -1,7 +1,7 @@
 """Timing of the robot link on loopback: RTT, cycle-deadline misses and 1 kHz jitter over >= 60 s
 of running insertion episodes (the planner through ``embodied_algos.rtlink``).
 
-    python benchmarks/bridge_latency.py [--seconds 60] [--task RJ45] [--rt-priority 80]
+    python benchmarks/bridge_latency.py [--seconds 60] [--task RJ45] [--rt-priority 80] [--pin 0,1]
                                         [--out benchmarks/results/bridge_latency.json]
 
 A robot server (its own process) and the control PC's side (the mirror, its control process and
@@ -42,7 +42,8 @@ TARGET_RTT_P99_US = 300.0
 TARGET_ANSWERED = 0.999
 
 
-def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: float) -> dict:
+def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: float,
+        pin: tuple[int, int] | None = None) -> dict:
     from embodied_algos.rtlink.client import LinkGymEnv
 
     before = machine_load()
@@ -52,6 +53,11 @@ def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: flo
     figures: dict = {}
     episodes = []
     env = LinkGymEnv("127.0.0.1", server.port, task.lower(), rt_priority=rt_priority, figures_out=figures)
+    pinned = None
+    if pin is not None:  # as `taskset -p` would: each side's main (real-time) thread on a core of its own
+        os.sched_setaffinity(server.proc.pid, {pin[0]})
+        os.sched_setaffinity(env.control.proc.pid, {pin[1]})
+        pinned = {"server_cpu": pin[0], "control_process_cpu": pin[1], "policy_process": "unpinned"}
     t0 = time.monotonic()
     try:
         moving_cycles, k = 0, 0
@@ -81,7 +87,8 @@ def run(seconds: float, task: str, rt_priority: int, seed: int, deadline_us: flo
         "command": "python benchmarks/bridge_latency.py " + " ".join(sys.argv[1:]),
         "task": task, "seconds_moving": stats["moving_seconds"], "wall_seconds": round(wall, 1),
         "machine_before": before, "machine_after": after, "cpu_shares_during": cpu_shares(before, after),
-        "scheduling": {"server": stats["tuning"], "control_process": figures.get("control_process")},
+        "scheduling": {"server": stats["tuning"], "control_process": figures.get("control_process"),
+                       "pinned": pinned},
         "targets": {"rtt_p99_us": TARGET_RTT_P99_US, "answered_share": TARGET_ANSWERED},
         "figures": {
             "rtt_p50_us": rtt.get("p50"), "rtt_p99_us": rtt.get("p99"), "rtt_p99_9_us": rtt.get("p99_9"),
@@ -179,9 +186,19 @@ def main() -> None:
     ap.add_argument("--rt-priority", type=int, default=80, help="SCHED_FIFO priority of server and control process (0: normal)")
     ap.add_argument("--deadline-us", type=float, default=500.0)
     ap.add_argument("--seed", type=int, default=10_000)
+    ap.add_argument("--pin", metavar="SERVER_CPU,CONTROL_CPU", default=None,
+                    help="pin the server's and the control process's real-time threads to these CPUs (default: unpinned)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "bridge_latency.json"))
     args = ap.parse_args()
-    result = run(args.seconds, args.task, args.rt_priority, args.seed, args.deadline_us)
+    pin = None
+    if args.pin is not None:
+        try:
+            pin = tuple(int(x) for x in args.pin.split(","))
+        except ValueError:
+            pin = ()
+        if len(pin) != 2 or not all(c in os.sched_getaffinity(0) for c in pin):
+            ap.error(f"--pin takes two CPUs of {sorted(os.sched_getaffinity(0))} as SERVER_CPU,CONTROL_CPU, got {args.pin!r}")
+    result = run(args.seconds, args.task, args.rt_priority, args.seed, args.deadline_us, pin)
     f = result["figures"]
     print(f"RTT p50 {f['rtt_p50_us']:.0f} / p99 {f['rtt_p99_us']:.0f} / p99.9 {f['rtt_p99_9_us']:.0f} / "
           f"max {f['rtt_max_us']:.0f} us; {f['answered_share'] * 100:.2f} % answered in time, "

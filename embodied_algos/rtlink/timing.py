@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import struct
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -95,14 +96,45 @@ def cpu_shares(before: dict, after: dict) -> dict[str, float] | None:
 DEFAULT_RT_PRIORITY = 80
 
 
+#: the PM QoS device: while a process holds it open with a value written, no CPU enters an idle
+#: state whose wake-up takes longer than that many microseconds
+_CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+_latency_request: int | None = None  # the open request's file descriptor (held for the process's life)
+
+
+def hold_cpu_wakeup_latency() -> str:
+    """Keep idle CPUs able to wake at once (a 0 µs PM QoS request, as cyclictest makes by default).
+
+    A halted virtual CPU is rescheduled by the hypervisor when its timer fires, which on this VM
+    takes milliseconds; a CPU held in its polling idle state wakes in microseconds. The request
+    lasts while this process lives. Returns what was applied: ``"0 us"`` or why it was refused
+    (the device is root's).
+    """
+    global _latency_request
+    if _latency_request is not None:
+        return "0 us"
+    try:
+        fd = os.open(_CPU_DMA_LATENCY, os.O_WRONLY)
+    except OSError as err:
+        return f"refused: {_CPU_DMA_LATENCY}: {err.strerror or err}"
+    try:
+        os.write(fd, struct.pack("i", 0))
+    except OSError as err:
+        os.close(fd)
+        return f"refused: {_CPU_DMA_LATENCY}: {err.strerror or err}"
+    _latency_request = fd
+    return "0 us"
+
+
 def tune_process(rt_priority: int | None = None, required: bool = False) -> dict[str, Any]:
     """Timer slack 1 ns (sub-millisecond sleeps wake on time) and, if ``rt_priority``, SCHED_FIFO
-    for the calling thread.
+    for the calling thread and a 0 µs CPU wake-up latency request (:func:`hold_cpu_wakeup_latency`).
 
     A refused priority raises OSError when ``required``, else it is noted in the returned dict
     (``sched``: what the thread runs with) and the thread goes on at normal priority.
     """
-    applied: dict[str, Any] = {"timer_slack_ns": None, "sched": "SCHED_OTHER", "rt_priority": None}
+    applied: dict[str, Any] = {"timer_slack_ns": None, "sched": "SCHED_OTHER", "rt_priority": None,
+                               "cpu_wakeup_latency": None}
     try:
         import ctypes
 
@@ -120,6 +152,7 @@ def tune_process(rt_priority: int | None = None, required: bool = False) -> dict
             applied["refused"] = f"SCHED_FIFO {rt_priority}: {err.strerror or err}"
         else:
             applied.update(sched="SCHED_FIFO", rt_priority=int(rt_priority))
+        applied["cpu_wakeup_latency"] = hold_cpu_wakeup_latency()
     return applied
 
 

@@ -20,6 +20,8 @@ from tests.rtlink.helpers import Server  # noqa: E402
 SEEDS = (10001, 10002)
 #: a force reflex at 3 N (no mating force, which must stay below it): the arm's first push trips it
 REFLEX_KWARGS = ("force_limit:3.0", "latch_force:None")
+#: 30-step episodes, for a freshly trained ResidualSAC (1.5 s of robot time an episode)
+SHORT_KWARGS = ("horizon:30",)
 
 
 @pytest.fixture(scope="session")
@@ -27,7 +29,8 @@ def _servers(tmp_path_factory):
     from embodied_algos.residual_sac.evaluation import evaluate_insertion
 
     tmp = tmp_path_factory.mktemp("robot_servers")
-    extras = ((), ("--miss-limit", "250"), ("--env-kwargs", *REFLEX_KWARGS))
+    extras = ((), ("--miss-limit", "250"), ("--env-kwargs", *REFLEX_KWARGS),
+              ("--miss-limit", "250", "--env-kwargs", *SHORT_KWARGS))
     started = [Server(tmp, "RJ45", extra, wait=False) for extra in extras]
     try:
         reference = evaluate_insertion("planner", "embodied_envs/RJ45InsertionState-v0", {}, n_episodes=len(SEEDS),
@@ -54,6 +57,12 @@ def tolerant_server(_servers):
 def reflex_server(_servers):
     """A server whose env has a 3 N force reflex."""
     return _servers[0][2]
+
+
+@pytest.fixture(scope="session")
+def short_server(_servers):
+    """A tolerant server whose episodes last 30 policy steps (:data:`SHORT_KWARGS`)."""
+    return _servers[0][3]
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,7 @@ import pytest
 
 from embodied_algos.rtlink.deploy import deploy
 from embodied_algos.rtlink.proxy import GarbageFlood
-from tests.rtlink.conftest import REFLEX_KWARGS, SEEDS
+from tests.rtlink.conftest import REFLEX_KWARGS, SEEDS, SHORT_KWARGS
 from tests.rtlink.helpers import Proxy
 
 
@@ -33,6 +33,28 @@ def test_the_planner_scores_through_the_link_as_in_process(tolerant_server, in_p
     assert link["answered_share"] > 0.5, link["answered_share"]  # generous: a loaded machine
     assert link["rtt_as_measured_by_server"]["count"] > 0 and link["stops"] == []
     assert result["env_id"] == "embodied_envs/RJ45InsertionState-v0"
+
+
+def test_a_trained_residual_sac_scores_through_the_link_as_in_process(short_server, tmp_path):
+    """A ResidualSAC run trained through rl_zoo3 (a few hundred steps: what is compared is the
+    policy's evaluation, not its skill) gives the same episodes through the link as `embodied eval`."""
+    from embodied_algos import api
+    from embodied_algos.cli import parse_kv_pairs
+
+    env_kwargs = parse_kv_pairs(list(SHORT_KWARGS))
+    run = api.train("residual_sac", "embodied_envs/RJ45InsertionState-v0", n_timesteps=300, seed=3,
+                    log_folder=tmp_path / "logs", env_kwargs=env_kwargs,
+                    hyperparams={"learning_starts": 100, "train_freq": 1, "batch_size": 32}, progress=False)
+    here = api.evaluate(run, n_episodes=len(SEEDS), seed=SEEDS[0], model="last", out=False, progress=False)
+    there = deploy("residual_sac", "127.0.0.1", short_server.port, folder=run, model="last", episodes=len(SEEDS),
+                   seed=SEEDS[0], out=False, progress=False)
+    assert there["link"]["stops"] == []
+    for a, b in zip(here["episodes"], there["episodes"]):
+        pair = {k: (a[k], b[k]) for k in ("success", "steps", "return", "mean_q", "stop_reason")}
+        assert b["success"] == a["success"] and b["stop_reason"] == a["stop_reason"], pair
+        assert abs(b["steps"] - a["steps"]) <= 3, pair
+        assert abs(b["return"] - a["return"]) <= 0.05 * abs(a["return"]) + 0.5, pair
+        assert abs(b["mean_q"] - a["mean_q"]) <= 0.05 * abs(a["mean_q"]) + 0.05, pair
 
 
 def test_the_simulators_force_reflex_stops_the_robot_through_the_link(reflex_server):
