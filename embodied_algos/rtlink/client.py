@@ -457,19 +457,6 @@ class LinkGymEnv(_gym_base()):
         self._active = True
         return obs, info
 
-    def _goal_of(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The period's goal pose from the action, as the env computes it from the TCP pose."""
-        sim = self.sim
-        pos, quat = sim.controller.site_pose()
-        pos_goal = pos + a[:3] * sim.action_scale[0]
-        dq = np.zeros(4)
-        norm = float(np.linalg.norm(a[3:]))
-        axis = a[3:] / norm if norm > 1e-12 else np.array([0.0, 0.0, 1.0])
-        mujoco.mju_axisAngle2Quat(dq, axis, norm * sim.action_scale[1])
-        quat_goal = np.zeros(4)
-        mujoco.mju_mulQuat(quat_goal, dq, quat)
-        return pos_goal, quat_goal
-
     def step(self, action):
         if not self._active:
             raise RuntimeError("step() after the episode ended: call reset()")
@@ -480,7 +467,7 @@ class LinkGymEnv(_gym_base()):
             raise ValueError(f"action must be finite, got {a}")
         a = np.clip(a, -1.0, 1.0)
         t = self._steps
-        pos_goal, quat_goal = self._goal_of(a)
+        pos_goal, quat_goal = self.sim.period_goal(a)
         self.control.goal(t, pos_goal, quat_goal, start=not self._running)
         self._running = True
         period = self.sim.n_substeps * self.sim.physics_dt

@@ -695,6 +695,18 @@ class InsertionEnv(ManipulationEnv):
         d.xfrc_applied[self._part_body] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
         self._conn_on = True
 
+    def period_goal(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The goal pose (TCP position, quaternion) of a control period whose action is ``action``:
+        the increments scaled by ``action_scale`` from the TCP's pose now, the rotation about a
+        world axis."""
+        pos, quat = self.controller.site_pose()
+        pos_goal = pos + action[:3] * self.action_scale[0]
+        dq = np.zeros(4)
+        mujoco.mju_axisAngle2Quat(dq, _unit(action[3:]), np.linalg.norm(action[3:]) * self.action_scale[1])
+        quat_goal = np.zeros(4)
+        mujoco.mju_mulQuat(quat_goal, dq, quat)
+        return pos_goal, quat_goal
+
     def _run_period(self, action: np.ndarray | None, n: int | None = None,
                     monitor: bool = True) -> str | None:
         """Simulate one control period; returns the stop reason (and stops there) or ``None``."""
@@ -705,13 +717,7 @@ class InsertionEnv(ManipulationEnv):
         if action is None:
             ctrl.hold(period)
         else:
-            pos, quat = ctrl.site_pose()
-            pos_goal = pos + action[:3] * self.action_scale[0]
-            dq = np.zeros(4)
-            mujoco.mju_axisAngle2Quat(dq, _unit(action[3:]), np.linalg.norm(action[3:]) * self.action_scale[1])
-            quat_goal = np.zeros(4)
-            mujoco.mju_mulQuat(quat_goal, dq, quat)
-            ctrl.begin_period(pos_goal, quat_goal, period)
+            ctrl.begin_period(*self.period_goal(action), period)
         self._ft_bias_update()
         fa, ta = self._f_adr, self._t_adr
         bias = np.concatenate([self._f_bias, self._t_bias])
