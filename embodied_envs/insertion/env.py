@@ -13,8 +13,8 @@ used in the loop.
 
 What a real cell would stop, this env stops (``docs/insertion_forces.md``): at every 1 ms
 substep the filtered external wrench is compared with ``force_limit`` (the arm's Cartesian
-reflex), the arm's joint positions, speeds and commanded torques with the Panda's limits, and
-the state with finiteness. A stop ends the episode as a failure (``info["reflex"]`` /
+reflex), the arm's joint positions and speeds with the Panda's limits, and the state with
+finiteness; commanded torques are scaled to fit the Panda's limits, so they never stop it. A stop ends the episode as a failure (``info["reflex"]`` /
 ``info["stop_reason"]``) and pays ``stop_penalty``, less than any continuation could return.
 The part sits in a compliant grasp (``grasp="compliant"``) and the connector resists insertion
 with its latch / contact springs (:mod:`connector`).
