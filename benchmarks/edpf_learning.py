@@ -88,8 +88,9 @@ def summary(paths: list[str]) -> str:
     """A markdown table over result files: final success and time-to-90/95 % (mean over seeds).
 
     Times are training wall-clock minutes, with the process's CPU minutes where the run recorded
-    them (on a shared machine the CPU time is the one-core budget actually used); "(k/n)": k of n
-    seeds reached the level. Rows are (algorithm and its non-default settings, deck, N).
+    them (on a shared machine the CPU time is the one-core budget actually used) and the frames;
+    "(k/n)": k of n seeds reached the level. With several seeds the final columns give the mean
+    and, in brackets, the seeds' range. Rows are (algorithm and its non-default settings, deck, N).
     """
     rows: dict[tuple, list[dict]] = {}
     for path in paths:
@@ -109,11 +110,17 @@ def summary(paths: list[str]) -> str:
                 return f"- (0/{len(rs)})"
             cpu = [h["cpu_minutes"] for h in hits if h.get("cpu_minutes") is not None]
             cpu_text = f", {np.mean(cpu):.1f} CPU" if len(cpu) == len(hits) else ""
-            return f"{np.mean([h['minutes'] for h in hits]):.1f}{cpu_text} ({len(hits)}/{len(rs)})"
+            frames = f", {np.mean([h['frames'] for h in hits]) / 1e3:.0f}k fr"
+            return f"{np.mean([h['minutes'] for h in hits]):.1f}{cpu_text}{frames} ({len(hits)}/{len(rs)})"
 
-        lines.append(f"| {variant} | {layout} | {n} | {len(rs)} | {np.mean([p['minutes'] for p in last]):.1f} "
-                     f"| {np.mean([p['sampled']['success_rate']['mean'] for p in last]):.3f} "
-                     f"| {np.mean([p['greedy']['success_rate']['mean'] for p in last]):.3f} | {tt(0.90)} | {tt(0.95)} "
+        def across(values: list[float], fmt: str = ".3f") -> str:
+            """The mean over seeds, with the seeds' range when there are several."""
+            text = f"{np.mean(values):{fmt}}"
+            return text if len(values) == 1 else f"{text} [{min(values):{fmt}}, {max(values):{fmt}}]"
+
+        lines.append(f"| {variant} | {layout} | {n} | {len(rs)} | {across([p['minutes'] for p in last], '.1f')} "
+                     f"| {across([p['sampled']['success_rate']['mean'] for p in last])} "
+                     f"| {across([p['greedy']['success_rate']['mean'] for p in last])} | {tt(0.90)} | {tt(0.95)} "
                      f"| {int(np.mean([p['frames'] for p in last])):,} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 

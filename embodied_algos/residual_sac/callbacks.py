@@ -80,11 +80,16 @@ class SeededEvalCallback(BaseCallback):
                  "eval_minutes": self._eval_s / 60.0, "success": m["success"]["mean"],
                  "success_wilson95": [m["success"]["wilson95_low"], m["success"]["wilson95_high"]],
                  "return": m["return"]["mean"], "mean_q": m["mean_q"]["mean"],
-                 "steps_per_episode": m["steps"]["mean"], "peak_force": m["peak_force"]["mean"]}
+                 "steps_per_episode": m["steps"]["mean"], "peak_force": m["peak_force"]["mean"],
+                 # what a force-limited table needs: the reflex-stop rate and the filtered peak
+                 "reflex": m["reflex"]["mean"], "stops": result["stops"],
+                 "peak_ext_force_median": m["peak_ext_force"].get("median"),
+                 "peak_ext_force_p95": m["peak_ext_force"].get("p95")}
         self.curve.append(point)
         if self.verbose:
             print(f"[seeded eval] {point['steps']:>8} steps  {point['train_minutes']:6.1f} min  "
-                  f"success {point['success']:.3f}  return {point['return']:.1f}  Q {point['mean_q']:.1f}", flush=True)
+                  f"success {point['success']:.3f}  return {point['return']:.1f}  Q {point['mean_q']:.1f}  "
+                  f"reflex {point['reflex']:.2f}", flush=True)
         if self.best_model_path is not None and point["success"] > self._best_success:
             self._best_success = point["success"]
             self.best_model_path.parent.mkdir(parents=True, exist_ok=True)
