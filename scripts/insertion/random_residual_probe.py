@@ -1,0 +1,84 @@
+"""How much exploration the force limit leaves a residual policy: the planner plus a uniformly random
+residual ``a_t`` at several contact weights ``beta_contact`` (phase schedule, 0 in free space).
+
+    python scripts/insertion/random_residual_probe.py [--tasks RJ45 SFP] [--betas 0 0.1 0.2 0.35 0.5 0.7]
+                                                      [--episodes 12] [--seed 1000]
+
+Per task and beta: success and reflex-stop rate over the same seeded episodes (episode ``k`` is reset
+with ``seed + k``; the residual's own generator is seeded per beta, so every beta sees the same draws),
+written to ``benchmarks/results/insertion_random_residual.json``. An untrained SAC actor explores
+roughly like this residual (its initial actions are spread over the whole box), so a beta at which
+every episode ends in a reflex stop is one at which early training sees nothing but stops.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_io import write_json  # noqa: E402
+
+
+def probe(task: str, betas: list[float], episodes: int, seed: int) -> list[dict]:
+    import gymnasium as gym
+
+    import embodied_envs  # noqa: F401  (registers the ids)
+    from embodied_algos.residual_sac.blending import BetaSchedule, blend
+    from embodied_algos.residual_sac.evaluation import wilson_interval
+
+    env = gym.make(f"embodied_envs/{task}InsertionState-v0")
+    rows = []
+    try:
+        for beta in betas:
+            schedule = BetaSchedule.from_args("phase", 0.0, beta)
+            rng = np.random.default_rng(seed)
+            outcomes = []
+            for k in range(episodes):
+                obs, _ = env.reset(seed=seed + k)
+                done, steps = False, 0
+                while not done:
+                    obs, _, term, trunc, info = env.step(blend(obs, rng.uniform(-1.0, 1.0, 6), schedule))
+                    steps += 1
+                    done = term or trunc
+                outcomes.append({"success": bool(info["is_success"]), "stop_reason": info.get("stop_reason"),
+                                 "steps": steps})
+            success = np.array([o["success"] for o in outcomes], dtype=float)
+            reflex = np.array([o["stop_reason"] == "reflex" for o in outcomes], dtype=float)
+            row = {"task": task, "beta_contact": beta, "episodes": episodes,
+                   "success": success.mean(), "success_wilson95": wilson_interval(int(success.sum()), episodes),
+                   "reflex": reflex.mean(), "reflex_wilson95": wilson_interval(int(reflex.sum()), episodes),
+                   "outcomes": outcomes}
+            rows.append(row)
+            print(f"{task} beta_contact {beta:4.2f}: success {success.mean():.2f}, reflex stops {reflex.mean():.2f}",
+                  flush=True)
+    finally:
+        env.close()
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tasks", nargs="+", default=["RJ45", "SFP"], choices=("RJ45", "SFP"))
+    ap.add_argument("--betas", nargs="+", type=float, default=[0.0, 0.1, 0.2, 0.35, 0.5, 0.7])
+    ap.add_argument("--episodes", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "insertion_random_residual.json"))
+    args = ap.parse_args()
+    if args.episodes < 1 or not all(0.0 <= b <= 1.0 for b in args.betas):
+        ap.error("--episodes must be >= 1 and every --betas value in [0, 1]")
+    rows = [r for task in args.tasks for r in probe(task, args.betas, args.episodes, args.seed)]
+    write_json({"what": "planner + uniformly random residual under the default force limits (state mode)",
+                "command": "python scripts/insertion/random_residual_probe.py " + " ".join(sys.argv[1:]),
+                "rows": rows}, args.out)
+
+
+if __name__ == "__main__":
+    main()
