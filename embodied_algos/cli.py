@@ -14,6 +14,7 @@ Subcommands (flags follow rl_zoo3's spelling)::
     embodied record-video --algo residual_sac --env ID -f LOG_FOLDER [rl_zoo3 record_video flags]
     embodied eval --algo residual_sac|sac|planner --env INSERTION_ID [--folder RUN_DIR] [--n-episodes K]
     embodied pretrain-encoders --env INSERTION_ID [--episodes K] [--epochs E] [--out PATH]
+    embodied pretrain-encoders --vision --env INSERTION_ID [--design pose|autoencoder] [--out PATH]
     embodied sweep --conf-file experiments/NAME.yml [--address ADDR] [--max-concurrent K] [--resume]
                    [--only AXIS=LABEL[,LABEL]] [--dry-run]
     embodied report results/NAME
@@ -162,17 +163,27 @@ def _build_parser() -> argparse.ArgumentParser:
     ex.set_defaults(func=cmd_export)
 
     pe = sub.add_parser("pretrain-encoders",
-                        help="collect planner rollouts and pretrain the force/torque and proprioception autoencoders")
+                        help="pretrain the force/torque and proprioception autoencoders (planner rollouts), "
+                             "or with --vision the stereo vision encoder of the *InsertionVision-v0 envs")
     pe.add_argument("--env", required=True, help="an insertion env id")
-    pe.add_argument("--episodes", type=positive_int, default=30)
-    pe.add_argument("--epochs", type=positive_int, default=60)
-    pe.add_argument("--batch-size", type=positive_int, default=128)
-    pe.add_argument("--lr", type=float, default=3e-3)
-    pe.add_argument("--action-noise", type=float, default=0.5,
-                    help="largest std of the exploration noise added to the planner (cycles 0 / half / full)")
+    pe.add_argument("--vision", action="store_true",
+                    help="pretrain the stereo vision encoder instead (docs/residual_sac.md, 'The vision route')")
+    pe.add_argument("--design", choices=("pose", "autoencoder"), default=None,
+                    help="with --vision: pose regression (default, shipped) or autoencoder")
+    pe.add_argument("--episodes", type=positive_int, default=None, help="training episodes (default 30; --vision 120)")
+    pe.add_argument("--heldout-episodes", type=positive_int, default=None,
+                    help="with --vision: held-out episodes the pose errors are measured on (default 24)")
+    pe.add_argument("--epochs", type=positive_int, default=None, help="default 60; --vision 16")
+    pe.add_argument("--batch-size", type=positive_int, default=None, help="default 128; --vision 64")
+    pe.add_argument("--lr", type=float, default=None, help="default 3e-3; --vision 1e-3")
+    pe.add_argument("--action-noise", type=float, default=None,
+                    help="largest std of the exploration noise added to the planner (cycles 0 / half / full; "
+                         "default 0.5; not with --vision, whose drivers are fixed)")
+    pe.add_argument("--cache-dir", default=None, help="with --vision: keep / reuse the collected frames here")
     pe.add_argument("--seed", type=int, default=0)
     pe.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    pe.add_argument("--out", default=None, help="weights file (default logs/encoders/<EnvName>.pt)")
+    pe.add_argument("--out", default=None, help="weights file (default logs/encoders/<EnvName>.pt, "
+                                                "--vision: logs/encoders/<EnvName>_vision.pt)")
     pe.add_argument("--no-progress", action="store_true")
     pe.set_defaults(func=cmd_pretrain_encoders)
     sw = sub.add_parser("sweep", help="run a grid of train+eval cells on Ray (docs/sweeps.md)")
@@ -332,16 +343,54 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+#: per-mode defaults of ``embodied pretrain-encoders`` (ft/proprio autoencoders, --vision)
+PRETRAIN_DEFAULTS = {
+    False: {"episodes": 30, "epochs": 60, "batch_size": 128, "lr": 3e-3, "action_noise": 0.5},
+    True: {"episodes": 120, "heldout_episodes": 24, "epochs": 16, "batch_size": 64, "lr": 1e-3, "design": "pose"},
+}
+
+
 def cmd_pretrain_encoders(args: argparse.Namespace) -> int:
-    """``embodied pretrain-encoders``: planner rollouts -> causal-conv autoencoders -> weights."""
+    """``embodied pretrain-encoders``: planner rollouts -> causal-conv autoencoders -> weights; with
+    ``--vision``: seeded rendered rollouts -> the stereo vision encoder -> weights + held-out pose errors."""
+    defaults = PRETRAIN_DEFAULTS[bool(args.vision)]
+    other = PRETRAIN_DEFAULTS[not args.vision]
+    wrong = [f"--{k.replace('_', '-')}" for k in other if k not in defaults and getattr(args, k) is not None]
+    if not args.vision and args.cache_dir is not None:
+        wrong.append("--cache-dir")
+    if wrong:
+        raise UsageError(f"{', '.join(wrong)} {'is' if len(wrong) == 1 else 'are'} only for "
+                         f"{'the ft/proprio autoencoders (without --vision)' if args.vision else '--vision'}")
+    opts = {k: (v if (v := getattr(args, k)) is not None else d) for k, d in defaults.items()}
+    if not opts["lr"] > 0:
+        raise UsageError(f"--lr must be > 0, got {opts['lr']}")
+    env_kwargs = parse_kv_pairs(args.env_kwargs)
+    name = args.env.split("/")[-1]
+    if args.vision:
+        from embodied_algos.residual_sac.pretrain_vision import (
+            pretrain_vision_encoder,
+            summary_lines,
+        )
+
+        api.check_insertion_env(args.env, env_kwargs)
+        out = Path(args.out) if args.out else Path("logs") / "encoders" / f"{name}_vision.pt"
+        command = "embodied " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["pretrain-encoders"] else None
+        meta = pretrain_vision_encoder(args.env, out, design=opts["design"], n_episodes=opts["episodes"],
+                                       heldout_episodes=opts["heldout_episodes"], epochs=opts["epochs"],
+                                       batch_size=opts["batch_size"], lr=opts["lr"], seed=args.seed,
+                                       env_kwargs=env_kwargs, cache_dir=args.cache_dir,
+                                       progress=not args.no_progress, command=command)
+        print("\n".join(summary_lines(meta)))
+        print(f"wrote {out} and {out.with_suffix('.json')}")
+        return 0
     from embodied_algos.residual_sac.pretrain import pretrain_encoders
 
-    env_kwargs = parse_kv_pairs(args.env_kwargs)
     api.check_insertion_env(args.env, {**env_kwargs, "obs_mode": "state"})  # the rollouts' mode
-    out = Path(args.out) if args.out else Path("logs") / "encoders" / f"{args.env.split('/')[-1]}.pt"
-    metrics = pretrain_encoders(args.env, out, n_episodes=args.episodes, epochs=args.epochs,
-                                batch_size=args.batch_size, lr=args.lr, seed=args.seed, action_noise=args.action_noise,
-                                env_kwargs=env_kwargs, progress=not args.no_progress)
+    out = Path(args.out) if args.out else Path("logs") / "encoders" / f"{name}.pt"
+    metrics = pretrain_encoders(args.env, out, n_episodes=opts["episodes"], epochs=opts["epochs"],
+                                batch_size=opts["batch_size"], lr=opts["lr"], seed=args.seed,
+                                action_noise=opts["action_noise"], env_kwargs=env_kwargs,
+                                progress=not args.no_progress)
     print(json.dumps(metrics, indent=2, default=str))
     print(f"wrote {out}")
     return 0

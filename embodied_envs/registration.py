@@ -19,6 +19,14 @@ INSERTION_STATE_ENV_IDS = {
     "embodied_envs/RJ45InsertionState-v0": "rj45",
     "embodied_envs/SFPInsertionState-v0": "sfp",
 }
+#: the same tasks observing a frozen, pretrained stereo encoder's features (``vision_features``)
+#: instead of the images, F/T and joints, nothing privileged
+#: (:class:`embodied_algos.residual_sac.vision.InsertionVisionEnv`, docs/residual_sac.md)
+INSERTION_VISION_ENV_IDS = {
+    "embodied_envs/RJ45InsertionVision-v0": "rj45",
+    "embodied_envs/SFPInsertionVision-v0": "sfp",
+}
+VISION_ENTRY_POINT = "embodied_algos.residual_sac.vision:InsertionVisionEnv"
 
 
 def register_deck() -> None:
@@ -34,16 +42,19 @@ def register_deck() -> None:
 
 
 def register_insertion() -> None:
-    """Register the two connector-insertion tasks (pixel and state variants) in Gymnasium's registry."""
+    """Register the two connector-insertion tasks (pixel, state and vision-feature variants) in Gymnasium's registry."""
     import gymnasium as gym
 
-    variants = [(env_id, {"task": task}) for env_id, task in INSERTION_ENV_IDS.items()]
-    variants += [(env_id, {"task": task, "obs_mode": "state"}) for env_id, task in INSERTION_STATE_ENV_IDS.items()]
-    for env_id, kwargs in variants:
+    gym_env = "embodied_envs.insertion.gym_env:InsertionGymEnv"
+    variants = [(env_id, {"task": task}, gym_env) for env_id, task in INSERTION_ENV_IDS.items()]
+    variants += [(env_id, {"task": task, "obs_mode": "state"}, gym_env)
+                 for env_id, task in INSERTION_STATE_ENV_IDS.items()]
+    variants += [(env_id, {"task": task}, VISION_ENTRY_POINT) for env_id, task in INSERTION_VISION_ENV_IDS.items()]
+    for env_id, kwargs, entry_point in variants:
         if env_id not in gym.registry:
             gym.register(
                 id=env_id,
-                entry_point="embodied_envs.insertion.gym_env:InsertionGymEnv",
+                entry_point=entry_point,
                 kwargs=kwargs,
                 # The env truncates itself at its own ``horizon``; Gymnasium's TimeLimit is not
                 # added so the two limits can never disagree.

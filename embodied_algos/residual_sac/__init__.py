@@ -4,7 +4,9 @@
 from the observation and ``a_t`` the SAC action; ``MultimodalExtractor`` encodes stereo vision,
 force/torque and proprioception; the DrQ-style policy (``DrQSACPolicy``, alias ``"DrQPolicy"``)
 trains that encoder with the critic only; ``FrameStackReplayBuffer`` stores every camera frame
-once. Like ``from sb3_contrib import TQC``::
+once; ``InsertionVisionEnv`` (``embodied_envs/*InsertionVision-v0``) observes a frozen pretrained
+stereo encoder's features instead of the images (``pretrain_vision_encoder`` makes its weights).
+Like ``from sb3_contrib import TQC``::
 
     from embodied_algos.residual_sac import ResidualSAC
 
@@ -32,6 +34,12 @@ _EXPORTS = {
     "load_encoder_weights": "extractors",
     "shipped_weights": "extractors",
     "FrameStackReplayBuffer": "replay",
+    "InsertionVisionEnv": "vision",
+    "StereoPoseEncoder": "vision",
+    "StereoAutoencoder": "vision",
+    "load_vision_encoder": "vision",
+    "shipped_vision_weights": "vision",
+    "pretrain_vision_encoder": "pretrain_vision",
     "pretrain_encoders": "pretrain",
     "evaluate_insertion": "evaluation",
     "evaluate_robustness": "robustness",

@@ -345,8 +345,9 @@ class MultimodalExtractor(BaseFeaturesExtractor):
         if not isinstance(observation_space, spaces.Dict):
             raise ValueError(f"MultimodalExtractor needs a Dict observation space, got "
                              f"{type(observation_space).__name__}")
-        ft_c, _ = _window_shape(observation_space, "ft", 6)
-        pr_c, _ = _window_shape(observation_space, "proprio", 7)
+        windows = {"ft": _window_shape(observation_space, "ft", 6),
+                   "proprio": _window_shape(observation_space, "proprio", 7)}
+        ft_c, pr_c = windows["ft"][0], windows["proprio"][0]
         extras = _resolve_extra_keys(observation_space, extra_keys)
         dims: dict[str, int] = {}
         if "stereo" in observation_space.spaces:
@@ -367,7 +368,14 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             path = encoder_weights
             if isinstance(path, str) and path in ("rj45", "sfp"):
                 path = shipped_weights(path)
-            load_encoder_weights(self, path)
+            meta = load_encoder_weights(self, path)
+            # the causal convs fit any window length, so the file's shapes alone cannot tell
+            for name, trained in (meta.get("dims") or {}).items():
+                if name in windows and tuple(trained) != windows[name]:
+                    raise ValueError(
+                        f"{str(path)!r} was pretrained on {name} windows of shape {tuple(trained)} (channels, "
+                        f"steps), but the observation's {name!r} is {windows[name]}: use frame_stack="
+                        f"{trained[1]} or weights pretrained on these windows")
         if self.freeze_encoders:
             for enc in (self.ft_encoder, self.proprio_encoder):
                 enc.requires_grad_(False)

@@ -167,9 +167,21 @@ class InsertionGymEnv(gym.Env):
                 self.renderer.render(out=self._stereo[:, -1])
 
     def _pose(self) -> np.ndarray:
+        return self.relative_pose(self.state_pose)
+
+    def relative_pose(self, source: str = "exact") -> np.ndarray:
+        """The part tip's pose relative to the receptacle, float32 ``(6,)`` (state mode's ``pose``).
+
+        ``l_y, l_z, l_x`` (m, receptacle frame) and the rotation vector of the part relative to the
+        receptacle (rad). ``source="exact"``: the simulator's truth (the label a sim-trained pose
+        estimator learns); ``"estimate"``: what the planner knows (TCP + grasp-offset estimate in
+        the frame of the receptacle-pose estimate).
+        """
+        if source not in STATE_POSES:
+            raise ValueError(f"source={source!r} is not valid; allowed values: {list(STATE_POSES)}")
         sim = self.sim
         d = sim._d
-        if self.state_pose == "exact":
+        if source == "exact":
             Rr = d.site_xmat[sim._seat_site].reshape(3, 3)
             Rp = d.site_xmat[sim._tip_site].reshape(3, 3)
             rel = Rr.T @ (d.site_xpos[sim._tip_site] - d.site_xpos[sim._seat_site])
