@@ -1,6 +1,6 @@
 """Training throughput: EDPF-BDR against BenchMARL's MAPPO, same env, same batch, one run.
 
-Both train on ``embodied_envs/DeckSwarm-v0`` with the same deck kwargs (N=4, ``small``, and
+Both train on ``embodied_envs/DeckSwarm-v0`` with the same deck kwargs (N=4, ``carrier`` by default, and
 EDPF-BDR's ``frame_stack`` for both, so both see the same env), the same batch per iteration
 (``num_envs`` decks x ``rollout_len`` steps = BenchMARL's ``on_policy_collected_frames_per_batch``
 from ``on_policy_n_envs_per_worker = num_envs`` decks) and the same PPO schedule (``n_epochs``
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--n-epochs", type=int, default=4)
     p.add_argument("--minibatch-size", type=int, default=512)
     p.add_argument("--num-agents", type=int, default=4)
-    p.add_argument("--layout", default="small")
+    p.add_argument("--layout", default="carrier", help="deck map (default: the calibrated default deck)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = p.parse_args(argv)
