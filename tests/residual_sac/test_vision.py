@@ -208,6 +208,10 @@ def test_pretrain_encoders_cli_options(capsys):
     assert "--action-noise is only for the ft/proprio autoencoders" in capsys.readouterr().err
     assert cli.main(["pretrain-encoders", "--env", RJ45_VISION, "--design", "pose"]) == 2
     assert "--design is only for --vision" in capsys.readouterr().err
+    assert cli.main(["pretrain-encoders", "--vision", "--env", "embodied_envs/Nope-v0"]) == 2
+    assert "'embodied_envs/Nope-v0' is not an insertion id; the vision ids are" in capsys.readouterr().err
+    assert cli.main(["pretrain-encoders", "--vision", "--env", RJ45_VISION, "--env-kwargs", "bogus:1"]) == 2
+    assert "unknown keyword argument(s) ['bogus']" in capsys.readouterr().err
 
 
 def test_residual_sac_trains_on_vision_features():
