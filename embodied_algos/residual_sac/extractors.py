@@ -35,13 +35,19 @@ FT_DEFAULT_STD = (20.0, 20.0, 20.0, 2.0, 2.0, 2.0)
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 
 
+def shipped_weights_file(task: str, suffix: str = "_encoders.pt", what: str = "encoder") -> Path:
+    """Path of the ``<task><suffix>`` weights shipped with the package; a ValueError naming the
+    tasks that have them otherwise."""
+    path = WEIGHTS_DIR / f"{task}{suffix}"
+    if not path.is_file():
+        allowed = sorted(p.name.removesuffix(suffix) for p in WEIGHTS_DIR.glob(f"*{suffix}"))
+        raise ValueError(f"no shipped {what} weights for task={task!r}; available: {allowed}")
+    return path
+
+
 def shipped_weights(task: str) -> Path:
     """Path of the encoder weights shipped with the package for ``task`` (``"rj45"``/``"sfp"``)."""
-    path = WEIGHTS_DIR / f"{task}_encoders.pt"
-    if not path.is_file():
-        allowed = sorted(p.name.removesuffix("_encoders.pt") for p in WEIGHTS_DIR.glob("*_encoders.pt"))
-        raise ValueError(f"no shipped encoder weights for task={task!r}; available: {allowed}")
-    return path
+    return shipped_weights_file(task)
 
 
 class RandomShift(nn.Module):

@@ -45,12 +45,12 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
+from embodied_algos.residual_sac.extractors import shipped_weights_file
 from embodied_envs.insertion.gym_env import POSE_LIMIT, InsertionGymEnv
 
 __all__ = ["DESIGNS", "FEATURES_KEY", "InsertionVisionEnv", "SpatialSoftmax", "StereoAutoencoder",
            "StereoPoseEncoder", "load_vision_encoder", "save_vision_encoder", "shipped_vision_weights"]
 
-WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 #: the observation key that carries the encoder's features
 FEATURES_KEY = "vision_features"
 #: per-camera frame layout the encoders read: (cameras, frames, H, W, RGB)
@@ -60,11 +60,7 @@ POSE_DIM = 6
 
 def shipped_vision_weights(task: str) -> Path:
     """Path of the stereo encoder weights shipped for ``task`` (``"rj45"`` / ``"sfp"``)."""
-    path = WEIGHTS_DIR / f"{task}_vision.pt"
-    if not path.is_file():
-        allowed = sorted(p.name.removesuffix("_vision.pt") for p in WEIGHTS_DIR.glob("*_vision.pt"))
-        raise ValueError(f"no shipped vision encoder weights for task={task!r}; available: {allowed}")
-    return path
+    return shipped_weights_file(task, "_vision.pt", "vision encoder")
 
 
 def _to_camera_batch(stereo: torch.Tensor) -> tuple[torch.Tensor, int]:
