@@ -11,6 +11,8 @@
 # paper's settings -- batch 128, Adam, 500 epochs x 2,500 steps.
 # State ids (*State-v0: the privileged pose replaces the cameras): a configuration that trains in CPU
 # minutes on 2 cores (docs/results_insertion.md, "Learning over training time").
+# Vision ids (*Vision-v0: the frozen pretrained stereo encoder's features instead of the pose): the
+# state configuration on the features, as in residual_sac.yml (docs/residual_sac.md, "The vision route").
 #
 # Names usable inside string values (evaluated by rl_zoo3): FrameStackReplayBuffer, MultimodalExtractor.
 
@@ -39,5 +41,12 @@ embodied_envs/RJ45InsertionState-v0: &state
   policy_kwargs: "dict(net_arch=[256, 256], features_extractor_kwargs=dict(encoder_weights='rj45', freeze_encoders=True))"
 
 embodied_envs/SFPInsertionState-v0:
+  <<: *state
+  policy_kwargs: "dict(net_arch=[256, 256], features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True))"
+
+embodied_envs/RJ45InsertionVision-v0:
+  <<: *state
+
+embodied_envs/SFPInsertionVision-v0:
   <<: *state
   policy_kwargs: "dict(net_arch=[256, 256], features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True))"

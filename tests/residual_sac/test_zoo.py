@@ -140,8 +140,8 @@ def test_bad_yaml_through_the_cli_exits_with_the_message(tmp_path, capsys):
 def test_shipped_zoo_configs_are_valid(algo):
     conf = ZOO_CONFIGS / f"{algo}.yml"
     sections = yaml.safe_load(conf.read_text())
-    assert set(sections) == {"embodied_envs/RJ45Insertion-v0", "embodied_envs/SFPInsertion-v0",
-                             "embodied_envs/RJ45InsertionState-v0", "embodied_envs/SFPInsertionState-v0"}
+    assert set(sections) == {f"embodied_envs/{task}Insertion{mode}-v0" for task in ("RJ45", "SFP")
+                             for mode in ("", "State", "Vision")}
     for env_id in sections:
         check_zoo_config(conf, algo, env_id)
     paper = sections["embodied_envs/RJ45Insertion-v0"]
