@@ -22,8 +22,8 @@ from embodied_envs.insertion.geometry import TASKS, ConnectorGeometry
 
 ASSET_DIR = Path(__file__).resolve().parent / "assets"
 
-# Contact parameters shared by part and receptacle. solref time constant 2 ms is twice the 1 ms
-# physics step (MuJoCo's stability bound); solimp reaches 0.99 impedance within 0.1 mm, so that
+# Contact parameters shared by part and receptacle. The solref time constant 4 ms is four times
+# the 1 ms physics step (MuJoCo needs at least twice it to stay stable); solimp reaches 0.99 impedance within 0.1 mm, so that
 # contacts are stiff next to the 0.1-0.3 mm clearances.
 SOLREF = "0.004 1"
 SOLIMP = "0.99 0.999 0.0001 0.5 2"

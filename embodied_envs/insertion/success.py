@@ -5,7 +5,7 @@ within ``success_depth_tol`` of the seat, laterally within ``success_lateral_tol
 less than ``success_tilt_tol``.
 
 ``success_detector="vision"`` plays the role the paper gives YOLO: a small CNN
-(:class:`SuccessCNN`, ~25k parameters) classifies the newest stereo pair as inserted or not. It
+(:class:`SuccessCNN`, ~28k parameters) classifies the newest stereo pair as inserted or not. It
 is trained by ``scripts/insertion/train_success_cnn.py`` on rendered frames labelled by the
 geometric truth; the weights ship in ``embodied_envs/insertion/weights/success_cnn.pt``.
 """
@@ -41,8 +41,9 @@ class SuccessCNN(nn.Module):
         )
         self.head = nn.Sequential(nn.Linear(2 * width + n_tasks, 32), nn.ReLU(), nn.Linear(32, 1))
 
-    #: rows / columns of the 84x84 frames the network looks at: the part is held rigidly, so its
-    #: tip and the receptacle mouth always project into this window (the rest is table)
+    #: rows / columns of the 84x84 frames the network looks at: the wrist cameras move with the
+    #: hand that holds the part, so its tip and the receptacle mouth project into this window
+    #: (the rest is table)
     CROP = (slice(14, 78), slice(10, 74))
 
     @classmethod
