@@ -28,39 +28,30 @@ from results_io import write_json  # noqa: E402
 
 
 def probe(task: str, betas: list[float], episodes: int, seed: int) -> list[dict]:
-    import gymnasium as gym
-
-    import embodied_envs  # noqa: F401  (registers the ids)
+    """One row per beta: :func:`evaluate_insertion` of the planner blended with a random residual."""
     from embodied_algos.residual_sac.blending import BetaSchedule, blend
-    from embodied_algos.residual_sac.evaluation import wilson_interval
+    from embodied_algos.residual_sac.evaluation import evaluate_insertion, wilson_interval
 
-    env = gym.make(f"embodied_envs/{task}InsertionState-v0")
     rows = []
-    try:
-        for beta in betas:
-            schedule = BetaSchedule.from_args("phase", 0.0, beta)
-            rng = np.random.default_rng(seed)
-            outcomes = []
-            for k in range(episodes):
-                obs, _ = env.reset(seed=seed + k)
-                done, steps = False, 0
-                while not done:
-                    obs, _, term, trunc, info = env.step(blend(obs, rng.uniform(-1.0, 1.0, 6), schedule))
-                    steps += 1
-                    done = term or trunc
-                outcomes.append({"success": bool(info["is_success"]), "stop_reason": info.get("stop_reason"),
-                                 "steps": steps})
-            success = np.array([o["success"] for o in outcomes], dtype=float)
-            reflex = np.array([o["stop_reason"] == "reflex" for o in outcomes], dtype=float)
-            row = {"task": task, "beta_contact": beta, "episodes": episodes,
-                   "success": success.mean(), "success_wilson95": wilson_interval(int(success.sum()), episodes),
-                   "reflex": reflex.mean(), "reflex_wilson95": wilson_interval(int(reflex.sum()), episodes),
-                   "outcomes": outcomes}
-            rows.append(row)
-            print(f"{task} beta_contact {beta:4.2f}: success {success.mean():.2f}, reflex stops {reflex.mean():.2f}",
-                  flush=True)
-    finally:
-        env.close()
+    for beta in betas:
+        schedule = BetaSchedule.from_args("phase", 0.0, beta)
+        rng = np.random.default_rng(seed)
+
+        def policy(obs, schedule=schedule, rng=rng):
+            return blend(obs, rng.uniform(-1.0, 1.0, 6), schedule)
+
+        result = evaluate_insertion(policy, f"embodied_envs/{task}InsertionState-v0", n_episodes=episodes,
+                                    seed=seed, algo=f"planner + random residual, beta {beta}", progress=False)
+        m, eps = result["metrics"], result["episodes"]
+        n_reflex = int(sum(e["reflex"] for e in eps))
+        rows.append({"task": task, "beta_contact": beta, "episodes": episodes,
+                     "success": m["success"]["mean"],
+                     "success_wilson95": [m["success"]["wilson95_low"], m["success"]["wilson95_high"]],
+                     "reflex": m["reflex"]["mean"], "reflex_wilson95": wilson_interval(n_reflex, episodes),
+                     "outcomes": [{"success": bool(e["success"]), "stop_reason": e["stop_reason"],
+                                   "steps": int(e["steps"])} for e in eps]})
+        print(f"{task} beta_contact {beta:4.2f}: success {m['success']['mean']:.2f}, "
+              f"reflex stops {m['reflex']['mean']:.2f}", flush=True)
     return rows
 
 
