@@ -58,8 +58,13 @@ def _family(label: str) -> tuple[str, str]:
 
 def plot(deck: str, n: int, runs: list[tuple[str, dict]], out: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
-    families = sorted({_family(label)[0] for label, _ in runs})
-    seeds_of = {f: sorted(s for label, _ in runs for g, s in [_family(label)] if g == f) for f in families}
+    seeds_of: dict[str, list[str]] = defaultdict(list)
+    for label, _ in runs:
+        family, seed = _family(label)
+        seeds_of[family].append(seed)
+    families = sorted(seeds_of)
+    for seeds in seeds_of.values():
+        seeds.sort()
     for label, run in sorted(runs):
         family, seed = _family(label)
         colour = f"C{families.index(family) % 10}"
