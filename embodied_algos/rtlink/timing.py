@@ -115,12 +115,12 @@ def hold_cpu_wakeup_latency() -> str:
         return "0 us"
     try:
         fd = os.open(_CPU_DMA_LATENCY, os.O_WRONLY)
+        try:
+            os.write(fd, struct.pack("i", 0))
+        except OSError:
+            os.close(fd)
+            raise
     except OSError as err:
-        return f"refused: {_CPU_DMA_LATENCY}: {err.strerror or err}"
-    try:
-        os.write(fd, struct.pack("i", 0))
-    except OSError as err:
-        os.close(fd)
         return f"refused: {_CPU_DMA_LATENCY}: {err.strerror or err}"
     _latency_request = fd
     return "0 us"
