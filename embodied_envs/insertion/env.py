@@ -54,7 +54,7 @@ from embodied_envs.insertion.objects import (  # noqa: E402
     PartObject,
     ReceptacleObject,
 )
-from embodied_envs.insertion.rewards import RewardConfig, approach_floor, insertion_reward  # noqa: E402
+from embodied_envs.insertion.rewards import RewardConfig, insertion_reward, stop_penalty_bound  # noqa: E402
 
 GRASP_MODES = ("compliant", "rigid", "fingers")
 #: libfranka's default Cartesian impedance (setDefaultBehavior): N/m x3, N m/rad x3
@@ -320,15 +320,15 @@ class InsertionEnv(ManipulationEnv):
         self.success_lateral_tol = float(success_lateral_tol)
         self.success_tilt_tol = float(success_tilt_tol)
         self.reward_config = RewardConfig.from_kwargs(reward_config)
-        floor = approach_floor(self.reward_config, self.geometry.depth * 1e3)
-        worst = floor * int(horizon)
+        worst = stop_penalty_bound(self.reward_config, self.geometry.depth * 1e3, int(horizon))
         if self.reward_config.stop_penalty is None:
             self.stop_penalty = worst
         elif self.reward_config.stop_penalty > worst:
+            what = ("horizon x the worst step reward" if self.reward_config.discount is None else
+                    f"the worst step reward's sum over the horizon discounted by {self.reward_config.discount}")
             raise ValueError(
                 f"reward_config['stop_penalty']={self.reward_config.stop_penalty!r} would make a stopped "
-                f"episode worth more than continuing it; it must be <= horizon x the worst step reward "
-                f"= {worst:.2f}")
+                f"episode worth more than continuing it; it must be <= {what} = {worst:.2f}")
         else:
             self.stop_penalty = float(self.reward_config.stop_penalty)
         self.max_qvel = float(max_qvel)

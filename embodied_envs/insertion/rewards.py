@@ -30,7 +30,12 @@ starts), so the worst step reward is finite: ``lambda1 (c_a - max_approach_mm)``
 (:func:`approach_floor`). A stopped episode (force reflex, Panda joint limit, numerical
 divergence) ends with ``stop_penalty``, by default ``horizon`` times that worst step reward: no
 continuation can return less, so stopping is never worth more than going on (a diverged step
-used to pay 0, more than a step of the approach).
+used to pay 0, more than a step of the approach). That bound is for the undiscounted return. A
+learner that maximises the return discounted by ``gamma`` needs less: no continuation is worth
+less than ``worst * (1 - gamma**horizon) / (1 - gamma)`` to it (-140 for gamma 0.98 on RJ45,
+against -570), and a penalty four times that large makes it shy of every contact that might
+trip the reflex. ``discount=gamma`` makes this discounted bound the default and the limit
+(:func:`stop_penalty_bound`).
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ class RewardConfig:
     success_bonus: float = 200.0
     max_approach_mm: float = 300.0
     stop_penalty: float | None = None
+    discount: float | None = None  # the learner's gamma: bound the stop penalty on the discounted return
 
     @classmethod
     def from_kwargs(cls, values: dict | None) -> RewardConfig:
@@ -67,6 +73,9 @@ class RewardConfig:
             raise ValueError("reward_config['force_threshold'] must be > 0")
         if values.get("max_approach_mm", 1.0) is None or values.get("max_approach_mm", 1.0) <= 0:
             raise ValueError("reward_config['max_approach_mm'] must be > 0")
+        if values.get("discount") is not None and not 0.0 < values["discount"] < 1.0:
+            raise ValueError(f"reward_config['discount']={values['discount']!r} must be in (0, 1) "
+                             f"(the learner's gamma) or None (undiscounted)")
         return cls(**values)
 
     def as_dict(self) -> dict:
@@ -80,6 +89,17 @@ def approach_floor(cfg: RewardConfig, depth_mm: float) -> float:
     return min(0.0, float(cfg.lambda1 * (c_a - max(cfg.max_approach_mm, depth_mm))),
                float(cfg.lambda2 * ((depth_mm if cfg.c_b is None else cfg.c_b) - depth_mm)),
                float(cfg.lambda3 * ((depth_mm if cfg.c_b is None else cfg.c_b) - depth_mm)))
+
+
+def stop_penalty_bound(cfg: RewardConfig, depth_mm: float, horizon: int) -> float:
+    """The least return any continuation of an episode can have: ``horizon`` times the worst step
+    reward, or its discounted sum ``worst (1 - gamma**horizon) / (1 - gamma)`` with
+    ``cfg.discount = gamma``. A stop penalty at or below it never makes stopping pay."""
+    worst = approach_floor(cfg, depth_mm)
+    if cfg.discount is None:
+        return worst * int(horizon)
+    g = float(cfg.discount)
+    return worst * (1.0 - g ** int(horizon)) / (1.0 - g)
 
 
 def insertion_reward(cfg: RewardConfig, l_x_mm: float, depth_mm: float, force: float,

@@ -474,3 +474,22 @@ def test_controller_rotates_by_the_commanded_increment(rj45_state, axis):
     low = 0.15 if axis == 0 else 0.6
     assert low * commanded < w[axis] < 1.05 * commanded
     assert np.all(np.abs(np.delete(w, axis)) < 0.5 * w[axis])
+
+
+def test_a_discounted_stop_penalty_is_the_worst_discounted_return():
+    """With the learner's gamma the default penalty is the worst step reward summed over the horizon
+    with discount: no discounted continuation is worth less, and a penalty above it is refused."""
+    gamma = 0.98
+    env = InsertionGymEnv(task="rj45", obs_mode="state", horizon=200, reward_config={"discount": gamma})
+    try:
+        cfg = env.sim.reward_config
+        worst_step = cfg.lambda1 * (env.sim.geometry.depth * 1e3 - cfg.max_approach_mm)
+        discounted = sum(worst_step * gamma ** k for k in range(200))
+        assert env.sim.stop_penalty == pytest.approx(discounted)
+        assert 0.3 * 200 * worst_step < env.sim.stop_penalty < 0  # ~4x milder than undiscounted
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="discounted by 0.98"):
+        InsertionGymEnv(task="rj45", obs_mode="state", reward_config={"discount": gamma, "stop_penalty": -100.0})
+    with pytest.raises(ValueError, match="discount.*must be in \\(0, 1\\)"):
+        InsertionGymEnv(task="rj45", obs_mode="state", reward_config={"discount": 1.0})
