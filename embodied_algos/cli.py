@@ -367,19 +367,16 @@ def cmd_pretrain_encoders(args: argparse.Namespace) -> int:
     env_kwargs = parse_kv_pairs(args.env_kwargs)
     name = args.env.split("/")[-1]
     if args.vision:
-        import gymnasium as gym
-
-        import embodied_envs  # noqa: F401  (registers the ids)
         from embodied_algos.residual_sac.pretrain_vision import (
             pretrain_vision_encoder,
             summary_lines,
         )
-        from embodied_envs.registration import INSERTION_ENV_IDS, INSERTION_VISION_ENV_IDS
+        from embodied_envs.registration import INSERTION_ENV_IDS, insertion_task
 
-        task = gym.spec(args.env).kwargs.get("task") if args.env in gym.registry else None
-        if task not in INSERTION_ENV_IDS.values():
-            raise UsageError(f"--env {args.env!r} is not an insertion id; the vision ids are "
-                             f"{', '.join(INSERTION_VISION_ENV_IDS)}")
+        try:
+            task = insertion_task(args.env)
+        except ValueError as e:
+            raise UsageError(f"--env {e}") from None
         # the frames come from the task's pixel env (the weights the vision env would load need not
         # exist yet): check the kwargs there
         pixel_id = next(k for k, v in INSERTION_ENV_IDS.items() if v == task)

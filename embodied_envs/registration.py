@@ -29,6 +29,15 @@ INSERTION_VISION_ENV_IDS = {
 VISION_ENTRY_POINT = "embodied_algos.residual_sac.vision:InsertionVisionEnv"
 
 
+def insertion_task(env_id: str) -> str:
+    """The task (``"rj45"`` / ``"sfp"``) of a registered insertion id, pixel, state or vision; a
+    ValueError naming the vision ids (the ones a user most often means) for any other id."""
+    for ids in (INSERTION_ENV_IDS, INSERTION_STATE_ENV_IDS, INSERTION_VISION_ENV_IDS):
+        if env_id in ids:
+            return ids[env_id]
+    raise ValueError(f"{env_id!r} is not an insertion id; the vision ids are {', '.join(INSERTION_VISION_ENV_IDS)}")
+
+
 def register_deck() -> None:
     """Register ``embodied_envs/DeckSwarm-v0`` in PettingZoo's parallel registry."""
     import pettingzoo

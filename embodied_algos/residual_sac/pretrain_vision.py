@@ -34,6 +34,7 @@ from embodied_algos.residual_sac.vision import (
     StereoPoseEncoder,
     save_vision_encoder,
 )
+from embodied_envs.registration import insertion_task
 
 __all__ = ["MODES", "collect_vision_frames", "encode_frames", "evaluate_design",
            "heldout_subsets", "load_or_collect", "pose_errors", "predict_poses", "pretrain_vision_encoder",
@@ -51,21 +52,6 @@ HELDOUT_SEED_OFFSET = 100_000
 #: the pose loss is a Huber loss on the normalised pose: quadratic within this, linear beyond (frames
 #: where the receptacle is out of view cannot be fitted and should not dominate the gradient)
 HUBER_BETA = 1.0
-
-
-def _task_of(env_id: str) -> str:
-    import gymnasium as gym
-
-    import embodied_envs  # noqa: F401  (registers the ids)
-
-    if env_id not in gym.registry:
-        from embodied_envs.registration import INSERTION_VISION_ENV_IDS
-
-        raise ValueError(f"unknown env id {env_id!r}; the vision ids are {sorted(INSERTION_VISION_ENV_IDS)}")
-    task = gym.spec(env_id).kwargs.get("task")
-    if task not in ("rj45", "sfp"):
-        raise ValueError(f"{env_id!r} is not an insertion env id (no task in its registration)")
-    return task
 
 
 def collect_vision_frames(env_id: str, n_episodes: int, seed: int, env_kwargs: Mapping[str, Any] | None = None,
@@ -97,7 +83,7 @@ def collect_vision_frames(env_id: str, n_episodes: int, seed: int, env_kwargs: M
     kwargs = {k: v for k, v in dict(env_kwargs or {}).items() if k not in ("vision_weights", "obs_mode")}
     kwargs.setdefault("frame_stack", 1)  # only the newest pair is kept
     horizon = kwargs.pop("horizon", horizon)  # an env_kwargs horizon wins
-    env = InsertionGymEnv(task=_task_of(env_id), obs_mode="pixels", horizon=horizon, **kwargs)
+    env = InsertionGymEnv(task=insertion_task(env_id), obs_mode="pixels", horizon=horizon, **kwargs)
     rng = np.random.default_rng(seed)
     noise0 = (env.sim.pose_noise.copy(), env.sim.grasp_noise)
     out: dict[str, list] = {k: [] for k in ("frames", "pose", "pose_estimate", "episode", "step", "mode")}
@@ -367,7 +353,7 @@ def pretrain_vision_encoder(env_id: str, out: str | Path, design: str = "pose", 
         raise ValueError(f"design={design!r} is not valid; allowed: {sorted(DESIGNS)}")
     if heldout_episodes < 1:
         raise ValueError(f"heldout_episodes={heldout_episodes!r} must be >= 1")
-    task = _task_of(env_id)
+    task = insertion_task(env_id)
     depth = get_geometry(task).depth
     out = Path(out)
     cache = None if cache_dir is None else Path(cache_dir)

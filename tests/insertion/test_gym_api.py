@@ -168,3 +168,19 @@ def test_state_pose_estimate_is_what_the_planner_knows(noise):
     finally:
         exact.close()
         est.close()
+
+
+def test_insertion_task_of_every_registered_id_and_a_clear_error_otherwise():
+    import embodied_envs  # noqa: F401  (registers the ids)
+    from embodied_envs.registration import (
+        INSERTION_ENV_IDS,
+        INSERTION_STATE_ENV_IDS,
+        INSERTION_VISION_ENV_IDS,
+        insertion_task,
+    )
+
+    for ids in (INSERTION_ENV_IDS, INSERTION_STATE_ENV_IDS, INSERTION_VISION_ENV_IDS):
+        for env_id in ids:
+            assert insertion_task(env_id) == gym.spec(env_id).kwargs["task"]
+    with pytest.raises(ValueError, match="'embodied_envs/DeckSwarm-v0' is not an insertion id; the vision ids"):
+        insertion_task("embodied_envs/DeckSwarm-v0")
