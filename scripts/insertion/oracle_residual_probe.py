@@ -16,7 +16,6 @@ this probe gives, per task and beta, the success rate no learned residual can be
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -26,8 +25,6 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-
-from results_io import write_json  # noqa: E402
 
 #: the planner phases in which the part may touch the receptacle
 CONTACT_PHASES = ("descend", "insert")
@@ -121,21 +118,14 @@ def probe(task: str, betas: list[float], episodes: int, seed: int) -> list[dict]
     return rows
 
 
+WHAT = ("planner + expert residual (the exact-pose planner's action, sliding the part off the rim at 2 N, as far "
+        "as beta allows) under the default force limits (state mode)")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--tasks", nargs="+", default=["RJ45", "SFP"], choices=("RJ45", "SFP"))
-    ap.add_argument("--betas", nargs="+", type=float, default=[0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0])
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=1000)
-    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "insertion_oracle_residual.json"))
-    args = ap.parse_args()
-    if args.episodes < 1 or not all(0.0 <= b <= 1.0 for b in args.betas):
-        ap.error("--episodes must be >= 1 and every --betas value in [0, 1]")
-    rows = [r for task in args.tasks for r in probe(task, args.betas, args.episodes, args.seed)]
-    write_json({"what": "planner + oracle residual (the exact-pose planner's action, as far as beta allows) "
-                        "under the default force limits (state mode)",
-                "command": "python scripts/insertion/oracle_residual_probe.py " + " ".join(sys.argv[1:]),
-                "rows": rows}, args.out)
+    from random_residual_probe import probe_main
+
+    probe_main(probe, WHAT, [0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0], 20, "insertion_oracle_residual.json")
 
 
 if __name__ == "__main__":

@@ -55,20 +55,28 @@ def probe(task: str, betas: list[float], episodes: int, seed: int) -> list[dict]
     return rows
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def probe_main(probe_fn, what: str, default_betas: list[float], default_episodes: int, out_name: str) -> None:
+    """The command line shared by the residual probes: tasks, betas, episodes, seed -> one JSON.
+
+    ``probe_fn(task, betas, episodes, seed)`` returns the rows of one task."""
+    ap = argparse.ArgumentParser(description=sys.modules["__main__"].__doc__.split("\n")[0])
     ap.add_argument("--tasks", nargs="+", default=["RJ45", "SFP"], choices=("RJ45", "SFP"))
-    ap.add_argument("--betas", nargs="+", type=float, default=[0.0, 0.1, 0.2, 0.35, 0.5, 0.7])
-    ap.add_argument("--episodes", type=int, default=12)
+    ap.add_argument("--betas", nargs="+", type=float, default=default_betas)
+    ap.add_argument("--episodes", type=int, default=default_episodes)
     ap.add_argument("--seed", type=int, default=1000)
-    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "insertion_random_residual.json"))
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / out_name))
     args = ap.parse_args()
     if args.episodes < 1 or not all(0.0 <= b <= 1.0 for b in args.betas):
         ap.error("--episodes must be >= 1 and every --betas value in [0, 1]")
-    rows = [r for task in args.tasks for r in probe(task, args.betas, args.episodes, args.seed)]
-    write_json({"what": "planner + uniformly random residual under the default force limits (state mode)",
-                "command": "python scripts/insertion/random_residual_probe.py " + " ".join(sys.argv[1:]),
+    rows = [r for task in args.tasks for r in probe_fn(task, args.betas, args.episodes, args.seed)]
+    script = Path(sys.argv[0]).name
+    write_json({"what": what, "command": f"python scripts/insertion/{script} " + " ".join(sys.argv[1:]),
                 "rows": rows}, args.out)
+
+
+def main() -> None:
+    probe_main(probe, "planner + uniformly random residual under the default force limits (state mode)",
+               [0.0, 0.1, 0.2, 0.35, 0.5, 0.7], 12, "insertion_random_residual.json")
 
 
 if __name__ == "__main__":
