@@ -81,7 +81,8 @@ def final_state(env: gym.Env) -> dict[str, float]:
 
 def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: dict[str, Any] | None = None,
                        n_episodes: int = 100, seed: int = 100_000, algo: str = "", deterministic: bool = True,
-                       out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
+                       out: str | Path | None = None, progress: bool = True,
+                       on_reset: Callable[[gym.Env], None] | None = None) -> dict[str, Any]:
     """Run ``n_episodes`` seeded episodes of ``policy`` and summarise them.
 
     Args:
@@ -91,6 +92,8 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
         env_id: a registered insertion env id.
         env_kwargs: env kwargs (the training ones).
         seed: episode ``k`` uses ``reset(seed=seed + k)``.
+        on_reset: called with the env after every reset, before the first action (a callable
+            policy that needs the simulator, e.g. a privileged expert, binds to it there).
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
@@ -116,6 +119,8 @@ def evaluate_insertion(policy: InsertionPolicy | Any, env_id: str, env_kwargs: d
     try:
         for k in tqdm(range(n_episodes), desc=f"eval {algo or 'policy'}", disable=not progress):
             obs, _ = env.reset(seed=seed + k)
+            if on_reset is not None:
+                on_reset(env)
             ret, steps, peak, peak_ext, qs, done = 0.0, 0, 0.0, 0.0, [], False
             info: dict[str, Any] = {}
             while not done:

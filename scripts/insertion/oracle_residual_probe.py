@@ -69,52 +69,54 @@ def _exact_planner(sim):
     return ExactPosePlanner(sim, PlannerConfig(lateral_ki=0.0))
 
 
+class OracleResidual:
+    """The executed action of the planner blended with the expert residual: a callable policy for
+    :func:`evaluate_insertion`, bound to the env's simulator by :meth:`on_reset`."""
+
+    def __init__(self, beta: float) -> None:
+        from embodied_algos.residual_sac.blending import BetaSchedule
+
+        self.beta, self.schedule = beta, BetaSchedule.from_args("phase", 0.0, beta)
+        self.plan = self.exact = None
+
+    def on_reset(self, env) -> None:
+        if self.exact is None:
+            self.plan, self.exact = env.unwrapped.planner, _exact_planner(env.unwrapped.sim)
+        self.exact.reset()
+
+    def __call__(self, obs) -> np.ndarray:
+        from embodied_algos.residual_sac.blending import blend
+
+        if self.plan.phase in CONTACT_PHASES and self.exact.phase not in CONTACT_PHASES:
+            # follow the env's planner into contact: an exact planner still aligning would pull
+            # the part sideways out of the lead-in and trip the reflex
+            self.exact.phase = self.plan.phase
+        a_exact = self.exact.expert_act()
+        a_p = np.asarray(obs["plan_action"], dtype=np.float64)
+        beta = self.beta
+        a_t = np.clip((a_exact - (1.0 - beta) * a_p) / beta, -1.0, 1.0) if beta > 0 else a_p
+        return blend(obs, a_t, self.schedule)
+
+
 def probe(task: str, betas: list[float], episodes: int, seed: int) -> list[dict]:
     """One row per beta: success, reflex stops and peak filtered force of the oracle residual."""
-    import gymnasium as gym
+    from embodied_algos.residual_sac.evaluation import evaluate_insertion
 
-    import embodied_envs  # noqa: F401  (registers the env ids)
-    from embodied_algos.evaluation import quantiles
-    from embodied_algos.residual_sac.blending import BetaSchedule, blend
-    from embodied_algos.residual_sac.evaluation import wilson_interval
-
-    env = gym.make(f"embodied_envs/{task}InsertionState-v0")
-    plan, exact = env.unwrapped.planner, _exact_planner(env.unwrapped.sim)
     rows = []
-    try:
-        for beta in betas:
-            schedule = BetaSchedule.from_args("phase", 0.0, beta)
-            outcomes = []
-            for k in range(episodes):
-                obs, _ = env.reset(seed=seed + k)
-                exact.reset()
-                done, peak, info = False, 0.0, {}
-                while not done:
-                    if plan.phase in CONTACT_PHASES and exact.phase not in CONTACT_PHASES:
-                        # follow the env's planner into contact: an exact planner still aligning
-                        # would pull the part sideways out of the lead-in and trip the reflex
-                        exact.phase = plan.phase
-                    a_exact = exact.expert_act()
-                    a_p = np.asarray(obs["plan_action"], dtype=np.float64)
-                    a_t = np.clip((a_exact - (1.0 - beta) * a_p) / beta, -1.0, 1.0) if beta > 0 else a_p
-                    obs, _, term, trunc, info = env.step(blend(obs, a_t, schedule))
-                    pe = float(info.get("peak_ext_force_norm", np.nan))
-                    peak = max(peak, pe) if np.isfinite(pe) else peak
-                    done = term or trunc
-                outcomes.append({"success": bool(info.get("is_success", False)),
-                                 "stop_reason": info.get("stop_reason"), "peak_ext_force": peak})
-            n_ok = sum(o["success"] for o in outcomes)
-            n_reflex = sum(o["stop_reason"] == "reflex" for o in outcomes)
-            peaks = [o["peak_ext_force"] for o in outcomes]
-            q = quantiles(np.array(peaks))
-            rows.append({"task": task, "beta_contact": beta, "episodes": episodes,
-                         "success": n_ok / episodes, "success_wilson95": wilson_interval(n_ok, episodes),
-                         "reflex": n_reflex / episodes, "peak_ext_force_median": q["median"],
-                         "peak_ext_force_p95": q["p95"], "outcomes": outcomes})
-            print(f"{task} beta_contact {beta:4.2f}: success {n_ok / episodes:.2f}, reflex stops "
-                  f"{n_reflex / episodes:.2f}, peak force median {q['median']:.1f} N", flush=True)
-    finally:
-        env.close()
+    for beta in betas:
+        policy = OracleResidual(beta)
+        result = evaluate_insertion(policy, f"embodied_envs/{task}InsertionState-v0", n_episodes=episodes,
+                                    seed=seed, algo=f"planner + expert residual, beta {beta}", progress=False,
+                                    on_reset=policy.on_reset)
+        m, eps = result["metrics"], result["episodes"]
+        rows.append({"task": task, "beta_contact": beta, "episodes": episodes, "success": m["success"]["mean"],
+                     "success_wilson95": [m["success"]["wilson95_low"], m["success"]["wilson95_high"]],
+                     "reflex": m["reflex"]["mean"], "peak_ext_force_median": m["peak_ext_force"]["median"],
+                     "peak_ext_force_p95": m["peak_ext_force"]["p95"],
+                     "outcomes": [{"success": bool(e["success"]), "stop_reason": e["stop_reason"],
+                                   "peak_ext_force": e["peak_ext_force"]} for e in eps]})
+        print(f"{task} beta_contact {beta:4.2f}: success {m['success']['mean']:.2f}, reflex stops "
+              f"{m['reflex']['mean']:.2f}, peak force median {m['peak_ext_force']['median']:.1f} N", flush=True)
     return rows
 
 
