@@ -144,3 +144,16 @@ def blend(observation: dict[str, Any], rl_action: np.ndarray, schedule: BetaSche
     a_p = np.asarray(observation[PLAN_KEY], dtype=a_t.dtype).reshape(a_t.shape)
     beta = schedule(np.asarray(observation[PHASE_KEY]).reshape(a_t.shape[:-1])).astype(a_t.dtype)[..., None]
     return (1.0 - beta) * a_p + beta * a_t
+
+
+def residual_for(observation: dict[str, Any], executed_action: np.ndarray, schedule: BetaSchedule) -> np.ndarray:
+    """The SAC action ``a_t`` whose blend comes closest to ``executed_action``: the inverse of :func:`blend`.
+
+    ``clip((a_u - (1 - beta) a_p) / beta, -1, 1)``; where ``beta = 0`` the SAC action has no effect
+    and is 0. Shapes as in :func:`blend`.
+    """
+    a_u = np.asarray(executed_action)
+    a_p = np.asarray(observation[PLAN_KEY], dtype=a_u.dtype).reshape(a_u.shape)
+    beta = schedule(np.asarray(observation[PHASE_KEY]).reshape(a_u.shape[:-1])).astype(a_u.dtype)[..., None]
+    safe = np.where(beta > 0, beta, 1.0)
+    return np.where(beta > 0, np.clip((a_u - (1.0 - beta) * a_p) / safe, -1.0, 1.0), 0.0).astype(a_u.dtype)

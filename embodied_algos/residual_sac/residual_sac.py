@@ -21,13 +21,24 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
+import torch as th
+import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 
-from embodied_algos.residual_sac.blending import PHASE_KEY, PLAN_KEY, BetaSchedule, blend
+from embodied_algos.residual_sac.blending import (
+    PHASE_KEY,
+    PLAN_KEY,
+    BetaSchedule,
+    blend,
+    residual_for,
+)
 from embodied_algos.residual_sac.policies import DrQSACPolicy
+
+#: where the first ``learning_starts`` transitions come from
+WARMUPS = ("random", "expert")
 
 
 class ResidualSAC(SAC):
@@ -49,6 +60,14 @@ class ResidualSAC(SAC):
         0 in free space, 0.7 in contact), which is where the defaults live. A ``beta_free`` /
         ``beta_contact`` that ``beta`` would not read (beside a number or a dict; ``beta_free``
         beside ``"constant"``) raises ``ValueError``.
+        warmup: what acts for the first ``learning_starts`` steps: ``"random"`` (SB3's uniform
+            actions, the paper's) or ``"expert"``: the residual that makes the blend the env's
+            privileged expert (``env.expert_action()``, e.g. the insertion envs' exact-pose
+            planner), so that the replay buffer starts with successful, in-limit episodes. Not the
+            paper's method: a learning-from-demonstration variant, labelled as such in results.
+        bc_steps: gradient steps of behaviour cloning of the actor's mean action on the warm-up
+            transitions (mean squared error to the stored SAC actions), run once, before the first
+            SAC update. 0 (the default): none. Needs ``warmup="expert"``.
         **kwargs: every :class:`stable_baselines3.SAC` argument.
     """
 
@@ -56,8 +75,17 @@ class ResidualSAC(SAC):
 
     def __init__(self, policy: str | type[BasePolicy], env: Any, beta: float | str | dict | None = None,
                  beta_free: float | None = None, beta_contact: float | None = None,
+                 warmup: str = "random", bc_steps: int = 0,
                  _init_setup_model: bool = True, **kwargs: Any) -> None:
         self.beta_schedule = BetaSchedule.from_args(beta, beta_free, beta_contact)
+        if warmup not in WARMUPS:
+            raise ValueError(f"warmup={warmup!r} is not valid; allowed: {list(WARMUPS)}")
+        if isinstance(bc_steps, bool) or not isinstance(bc_steps, (int, np.integer)) or bc_steps < 0:
+            raise ValueError(f"bc_steps={bc_steps!r} must be a non-negative integer")
+        if bc_steps and warmup != "expert":
+            raise ValueError(f"bc_steps={bc_steps} clones the expert's warm-up actions and needs warmup='expert' "
+                             f"(got warmup={warmup!r})")
+        self.warmup, self.bc_steps, self.bc_done = warmup, int(bc_steps), False
         super().__init__(policy, env, _init_setup_model=_init_setup_model, **kwargs)
         if _init_setup_model:
             check_residual_spaces(self.observation_space, self.action_space)
@@ -81,6 +109,11 @@ class ResidualSAC(SAC):
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
         # SB3's version calls self.predict, which here returns the blend; the buffer must get a_t
+        plan_obs = self._last_original_obs if self._vec_normalize_env is not None else self._last_obs
+        if self.num_timesteps < learning_starts and self.warmup == "expert":
+            expert = np.asarray(self.env.env_method("expert_action"), dtype=np.float32)
+            rl_action = residual_for(plan_obs, expert, self.beta_schedule)
+            return self.blend(plan_obs, rl_action), self.policy.scale_action(rl_action)
         if self.num_timesteps < learning_starts and not (self.use_sde and self.use_sde_at_warmup):
             rl_action = np.array([self.action_space.sample() for _ in range(n_envs)])
         else:
@@ -89,8 +122,28 @@ class ResidualSAC(SAC):
         if action_noise is not None:
             buffer_action = np.clip(buffer_action + action_noise(), -1, 1)
         rl_action = self.policy.unscale_action(buffer_action)
-        plan_obs = self._last_original_obs if self._vec_normalize_env is not None else self._last_obs
         return self.blend(plan_obs, rl_action), buffer_action
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """SAC's update, after the one-off behaviour cloning of ``bc_steps`` (when set)."""
+        if self.bc_steps and not self.bc_done:
+            self.behaviour_clone(self.bc_steps, batch_size)
+        super().train(gradient_steps, batch_size)
+
+    def behaviour_clone(self, steps: int, batch_size: int) -> float:
+        """Fit the actor's mean action to the replay buffer's actions by ``steps`` Adam steps of
+        mean squared error (the actor's own optimizer); returns the last loss. Marks it done."""
+        self.policy.set_training_mode(True)
+        loss = th.zeros(())
+        for _ in range(steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            loss = F.mse_loss(self.actor(data.observations, deterministic=True), data.actions)
+            self.actor.optimizer.zero_grad()
+            loss.backward()
+            self.actor.optimizer.step()
+        self.bc_done = True
+        self.logger.record("train/bc_loss", float(loss.detach()))
+        return float(loss)
 
     def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
         out = super()._setup_learn(*args, **kwargs)

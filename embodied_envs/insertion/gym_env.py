@@ -39,6 +39,7 @@ import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
 from embodied_envs.insertion.env import InsertionEnv  # noqa: E402
+from embodied_envs.insertion.expert import InsertionExpert  # noqa: E402
 from embodied_envs.insertion.geometry import TASKS  # noqa: E402
 from embodied_envs.insertion.planner import InsertionPlanner  # noqa: E402
 
@@ -135,6 +136,8 @@ class InsertionGymEnv(gym.Env):
         self._stereo = np.zeros((2, T, S, S, 3), np.uint8) if obs_mode == "pixels" else None
         self._last_obs: dict | None = None
         self._plan = (np.zeros(6), 0)
+        self._expert: InsertionExpert | None = None  # created by the first expert_action()
+        self._expert_cache: tuple[dict | None, np.ndarray] = (None, np.zeros(6))
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -168,6 +171,23 @@ class InsertionGymEnv(gym.Env):
 
     def _pose(self) -> np.ndarray:
         return self.relative_pose(self.state_pose)
+
+    def expert_action(self) -> np.ndarray:
+        """The privileged expert's action ``(6,)`` for the current step (:mod:`.expert`).
+
+        What the planner would execute with the exact receptacle pose and grasp offset, sliding the
+        part off the rim instead of pressing it down. It reads the simulator's truth: a teacher
+        for warm-up data and probes, not something a policy could observe. Repeated calls within
+        one step return the same action (the expert advances once per step).
+        """
+        if self._last_obs is None:
+            raise RuntimeError("expert_action() needs an episode: call reset() first")
+        if self._expert_cache[0] is not self._last_obs:
+            if self._expert is None:
+                self._expert = InsertionExpert(self)
+                self._expert.reset()
+            self._expert_cache = (self._last_obs, self._expert.action())
+        return self._expert_cache[1].copy()
 
     def relative_pose(self, source: str = "exact") -> np.ndarray:
         """The part tip's pose relative to the receptacle, float32 ``(6,)`` (state mode's ``pose``).
@@ -226,6 +246,8 @@ class InsertionGymEnv(gym.Env):
         self.sim.rng = np.random.default_rng(int(self.np_random.integers(2**63 - 1)))
         self.sim.reset()
         self.planner.reset()
+        if self._expert is not None:
+            self._expert.reset()
         self._vision_streak = 0
         self._plan = self.planner.act()
         self._push(fill=True)

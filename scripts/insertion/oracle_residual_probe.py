@@ -26,76 +26,27 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-#: the planner phases in which the part may touch the receptacle
-CONTACT_PHASES = ("descend", "insert")
-
-
-def _exact_planner(sim):
-    """A second planner on ``sim`` that is reset from the true receptacle pose and grasp offset.
-
-    Its lateral integrator is off: while the env's planner drives in free space the exact one sees a
-    lateral error it cannot remove, and an integrator would wind up to its 2 mm bound and push the
-    part sideways into the rim at the first contact step.
-    """
-    from embodied_envs.insertion.planner import InsertionPlanner, PlannerConfig
-
-    class ExactPosePlanner(InsertionPlanner):
-        def reset(self) -> None:
-            super().reset()
-            c, s = np.cos(sim.receptacle_yaw), np.sin(sim.receptacle_yaw)
-            self.R_rec = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            self.seat = sim.receptacle_pos.copy()
-            self.off = sim.grasp_offset.copy()
-            self._push = self.insert_force() / self._k_axial()
-
-        def expert_act(self, light_force: float = 2.0, max_lateral: float = 0.0015,
-                       aligned_tol: float = 0.00025) -> np.ndarray:
-            """The exact-pose action, except while the tip sits on the rim beside the mouth: then
-            slide it sideways onto the mouth (at most ``max_lateral`` m a step) pressing only
-            ``light_force`` N, instead of pushing down where friction holds it."""
-            a = self.act()[0]
-            d = sim._d
-            tip = d.site_xpos[sim._tcp_site] + d.site_xmat[sim._tcp_site].reshape(3, 3) @ self.off
-            rel = self.R_rec.T @ (tip - self.seat)
-            above_mouth = rel[2] - self.depth > -0.0005
-            lateral = np.array([rel[0], rel[1], 0.0])
-            n = float(np.linalg.norm(lateral))
-            if self.phase in CONTACT_PHASES and above_mouth and n > aligned_tol:
-                step = -lateral * min(1.0, max_lateral / n)
-                step[2] = -light_force / self._k_axial()
-                a[:3] = np.clip(self.R_rec @ step / sim.action_scale[0], -1.0, 1.0)
-            return a
-
-    return ExactPosePlanner(sim, PlannerConfig(lateral_ki=0.0))
-
 
 class OracleResidual:
     """The executed action of the planner blended with the expert residual: a callable policy for
-    :func:`evaluate_insertion`, bound to the env's simulator by :meth:`on_reset`."""
+    :func:`evaluate_insertion`, bound to the env by :meth:`on_reset`."""
 
     def __init__(self, beta: float) -> None:
         from embodied_algos.residual_sac.blending import BetaSchedule
 
         self.beta, self.schedule = beta, BetaSchedule.from_args("phase", 0.0, beta)
-        self.plan = self.exact = None
+        self.env = None
 
     def on_reset(self, env) -> None:
-        if self.exact is None:
-            self.plan, self.exact = env.unwrapped.planner, _exact_planner(env.unwrapped.sim)
-        self.exact.reset()
+        self.env = env.unwrapped
 
     def __call__(self, obs) -> np.ndarray:
-        from embodied_algos.residual_sac.blending import blend
+        from embodied_algos.residual_sac.blending import blend, residual_for
 
-        if self.plan.phase in CONTACT_PHASES and self.exact.phase not in CONTACT_PHASES:
-            # follow the env's planner into contact: an exact planner still aligning would pull
-            # the part sideways out of the lead-in and trip the reflex
-            self.exact.phase = self.plan.phase
-        a_exact = self.exact.expert_act()
-        a_p = np.asarray(obs["plan_action"], dtype=np.float64)
-        beta = self.beta
-        a_t = np.clip((a_exact - (1.0 - beta) * a_p) / beta, -1.0, 1.0) if beta > 0 else a_p
-        return blend(obs, a_t, self.schedule)
+        a_expert = self.env.expert_action()  # the env's privileged expert (embodied_envs.insertion.expert)
+        if self.beta == 0:
+            return np.asarray(obs["plan_action"], dtype=np.float64)
+        return blend(obs, residual_for(obs, a_expert, self.schedule), self.schedule)
 
 
 def probe(task: str, betas: list[float], episodes: int, seed: int) -> list[dict]:
