@@ -25,7 +25,7 @@ average out the load of a shared machine; the rates reported are total frames ov
 Usage::
 
     python benchmarks/train_throughput.py [--iters 4] [--rounds 3] [--num-envs 64]
-        [--rollout-len 32] [--n-epochs 4] [--minibatch-size 512]
+        [--rollout-len 32] [--n-epochs 4] [--minibatch-size 512] [--mappo-frame-stack K]
         [--out benchmarks/results/train_throughput.json]
 
 Prints both rates and the ratio ``edpf_bdr / mappo`` (target >= 0.7) and writes them to JSON.
@@ -146,12 +146,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--num-agents", type=int, default=4)
     p.add_argument("--layout", default="carrier", help="deck map (default: the calibrated default deck)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mappo-frame-stack", type=int, default=None,
+                   help="MAPPO's frame stack (default: EDPF-BDR's, the same env for both; 1 is what the "
+                        "learning benchmark's baselines see, BenchMARL's task default)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = p.parse_args(argv)
     if args.iters < 1 or args.rounds < 1:
         p.error("--iters and --rounds must be >= 1")
 
     frame_stack = edpf_config(args).frame_stack
+    mappo_frame_stack = frame_stack if args.mappo_frame_stack is None else args.mappo_frame_stack
+    if mappo_frame_stack < 1:
+        p.error(f"--mappo-frame-stack must be >= 1, got {mappo_frame_stack}")
     load_before = os.getloadavg()
     runs: dict[str, list[dict[str, Any]]] = {"edpf_bdr": [], "mappo": []}
     t_start = time.perf_counter()
@@ -161,7 +167,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             res = (
                 time_edpf(args, args.seed)
                 if name == "edpf_bdr"
-                else time_mappo(args, args.seed, frame_stack)
+                else time_mappo(args, args.seed, mappo_frame_stack)
             )
             res["round"] = r
             runs[name].append(res)
@@ -185,6 +191,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 "layout": args.layout,
                 "frame_stack": frame_stack,
             },
+            "mappo_frame_stack": mappo_frame_stack,
             "frames_per_iteration": args.num_envs * args.rollout_len,
             "num_envs": args.num_envs,
             "rollout_len": args.rollout_len,

@@ -14,6 +14,7 @@ observation key (``pose``, ``plan_action``, the one-hot ``contact_phase``) is ap
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -342,12 +343,19 @@ class MultimodalExtractor(BaseFeaturesExtractor):
         freeze_encoders: keep the force/torque and proprioception encoders fixed (no gradient,
             always in eval mode).
         encoder_hidden: conv channels of the causal encoders (must match the weights file).
+        pose_units: ``(metres, radians)``: feed ``pose`` as ``symlog(pose / unit)`` (position
+            components over the first, rotation over the second; ``symlog(x) = sign(x) ln(1 + |x|)``)
+            instead of raw metres and radians. The clearances are fractions of a millimetre, and a
+            raw input of 0.0005 barely moves an MLP with standard initialisation; ``(0.001, 0.01)``
+            resolves 0.1 mm and 0.1 degree near the seat and still compresses the 0.3 m of the
+            approach to ~6. ``None`` (the default): the raw pose.
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, vision_dim: int = 50, ft_dim: int = 12,
                  proprio_dim: int = 12, extra_keys: Sequence[str] | None = None,
                  augment: bool = True, pad: int = 4, encoder_weights: str | Path | None = None,
-                 freeze_encoders: bool = False, encoder_hidden: int = 32) -> None:
+                 freeze_encoders: bool = False, encoder_hidden: int = 32,
+                 pose_units: Sequence[float] | None = None) -> None:
         if not isinstance(observation_space, spaces.Dict):
             raise ValueError(f"MultimodalExtractor needs a Dict observation space, got "
                              f"{type(observation_space).__name__}")
@@ -362,6 +370,7 @@ class MultimodalExtractor(BaseFeaturesExtractor):
         for k in extras:
             dims[k] = int(get_flattened_obs_dim(observation_space[k]))
         super().__init__(observation_space, features_dim=sum(dims.values()))
+        self.pose_units = _check_pose_units(pose_units, extras)
         self.stream_dims = dims
         self.extra_keys = extras
         self.freeze_encoders = bool(freeze_encoders)
@@ -425,9 +434,28 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             x = observations[name].float()
             parts.append(self._frozen_features(name, encoder, x) if self.freeze_encoders else encoder(x))
         for k in self.extra_keys:
-            obs = observations[k]
-            parts.append(obs.reshape(obs.shape[0], -1).float())
+            obs = observations[k].reshape(observations[k].shape[0], -1).float()
+            if k == "pose" and self.pose_units is not None:
+                x = obs / self.pose_units.to(obs.device)
+                obs = torch.sign(x) * torch.log1p(x.abs())
+            parts.append(obs)
         return torch.cat(parts, dim=1)
+
+
+def _check_pose_units(pose_units: Sequence[float] | None, extras: Sequence[str]) -> torch.Tensor | None:
+    """The ``(6,)`` divisor of the pose (3 x metres, 3 x radians), or None for the raw pose."""
+    if pose_units is None:
+        return None
+    try:
+        units = [float(u) for u in pose_units]
+    except (TypeError, ValueError):
+        units = []
+    if len(units) != 2 or not all(math.isfinite(u) and u > 0 for u in units):
+        raise ValueError(f"pose_units={pose_units!r} must be two positive numbers (metres, radians)")
+    if "pose" not in extras:
+        raise ValueError(f"pose_units={pose_units!r} is set, but the observation has no 'pose' key among "
+                         f"the extractor's extra keys {list(extras)}")
+    return torch.tensor([units[0]] * 3 + [units[1]] * 3)
 
 
 def _encoders_of(target: Any) -> dict[str, CausalConvEncoder]:

@@ -143,7 +143,7 @@ class ResidualSAC(SAC):
             self.actor.optimizer.step()
         self.bc_done = True
         self.logger.record("train/bc_loss", float(loss.detach()))
-        return float(loss)
+        return float(loss.detach())
 
     def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
         out = super()._setup_learn(*args, **kwargs)

@@ -113,6 +113,20 @@ def test_state_mode_streams(obs_spaces):
     assert only_pose.stream_dims == {"ft": 12, "proprio": 12, "pose": 6}
 
 
+def test_pose_units_feed_a_symlog_of_the_pose_in_those_units(obs_spaces):
+    space = obs_spaces["state"]
+    obs = state_batch()
+    obs["pose"] = torch.tensor([[0.0005, -0.002, 0.3, 0.01, -0.026, 0.0]] * 4)
+    feats = MultimodalExtractor(space, pose_units=(0.001, 0.01))(obs)[:, -6:]
+    expected = torch.tensor([np.log1p(0.5), -np.log1p(2.0), np.log1p(300.0), np.log1p(1.0), -np.log1p(2.6), 0.0])
+    torch.testing.assert_close(feats, expected.float().expand(4, 6))
+    for bad in ((0.001,), (0.001, 0.0), "mm", (0.001, float("nan"))):
+        with pytest.raises(ValueError, match="pose_units=.* must be two positive numbers"):
+            MultimodalExtractor(space, pose_units=bad)
+    with pytest.raises(ValueError, match="no 'pose' key"):
+        MultimodalExtractor(space, extra_keys=["plan_action"], pose_units=(0.001, 0.01))
+
+
 def test_stereo_channels_are_camera_frame_rgb():
     enc = VisionEncoder((2, 8, 84, 84, 3))
     assert enc.convs[0].in_channels == 48 and enc.convs[0].stride == (2, 2)
