@@ -51,14 +51,14 @@ def test_edpf_yaml_repeats_no_default_of_edpf_config():
         assert not _repeats(section, defaults), (env_id, _repeats(section, defaults))
 
 
-@pytest.mark.parametrize("name", ["residual_sac", "sac"])
+@pytest.mark.parametrize("name", ["residual_sac", "residual_sac_limited", "sac"])
 def test_zoo_yaml_repeats_no_default_of_the_algorithm(name):
     from stable_baselines3 import SAC
 
     from embodied_algos.residual_sac.blending import BetaSchedule
     from embodied_algos.residual_sac.residual_sac import ResidualSAC
 
-    cls = ResidualSAC if name == "residual_sac" else SAC
+    cls = ResidualSAC if name.startswith("residual_sac") else SAC
     defaults = {k: v for k, v in _init_defaults(cls).items() if v is not None}
     beta = BetaSchedule()
     defaults.update(beta=beta.mode, beta_free=beta.free, beta_contact=beta.contact)
