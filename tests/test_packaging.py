@@ -48,7 +48,7 @@ def test_every_data_file_is_package_data(package: str) -> None:
 
 def test_zoo_configs_are_package_data() -> None:
     names = sorted(p.name for p in embodied_algos.ZOO_CONFIGS.glob("*.yml"))
-    assert names == ["benchmarl.yml", "edpf_bdr.yml", "residual_sac.yml", "sac.yml"]
+    assert names == ["benchmarl.yml", "edpf_bdr.yml", "residual_sac.yml", "residual_sac_limited.yml", "sac.yml"]
     package_dir = Path(embodied_algos.__file__).resolve().parent
     assert embodied_algos.ZOO_CONFIGS.resolve().parent == package_dir
     assert "zoo_configs/*.yml" in _package_data()["embodied_algos"]

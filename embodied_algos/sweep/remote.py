@@ -251,6 +251,7 @@ def cell_task(cell: dict[str, Any], runs_root: str, resume: bool = False, payloa
                                "files": len(archive_names(final)), "bytes": len(final),
                                "resumed_from_bytes": None if archive is None else len(archive),
                                "snapshots": snapshots}  # fmt: skip
-        yield ("done", record, final)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+    # after the cleanup: once the driver has the result it may exit, before this task resumes
+    yield ("done", record, final)
