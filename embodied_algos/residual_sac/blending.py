@@ -131,18 +131,25 @@ def ignored_beta_settings(beta: Any, beta_free: float | None = None, beta_contac
             f"{names}, or use beta 'phase'")  # fmt: skip
 
 
+def _plan_and_beta(observation: dict[str, Any], action: np.ndarray, schedule: BetaSchedule
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The planner's action shaped like ``action`` and beta broadcastable against it, both in its dtype."""
+    if not isinstance(observation, dict) or PLAN_KEY not in observation or PHASE_KEY not in observation:
+        keys = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
+        raise ValueError(f"ResidualSAC needs dict observations with {PLAN_KEY!r} and {PHASE_KEY!r}; got {keys}")
+    a_p = np.asarray(observation[PLAN_KEY], dtype=action.dtype).reshape(action.shape)
+    beta = schedule(np.asarray(observation[PHASE_KEY]).reshape(action.shape[:-1])).astype(action.dtype)[..., None]
+    return a_p, beta
+
+
 def blend(observation: dict[str, Any], rl_action: np.ndarray, schedule: BetaSchedule) -> np.ndarray:
     """``(1 - beta) a_p + beta a_t`` for one observation or a batch of them.
 
     ``rl_action`` is ``(6,)`` with an unbatched observation or ``(n, 6)`` with a batched one;
     the result has the same shape and dtype.
     """
-    if not isinstance(observation, dict) or PLAN_KEY not in observation or PHASE_KEY not in observation:
-        keys = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
-        raise ValueError(f"ResidualSAC needs dict observations with {PLAN_KEY!r} and {PHASE_KEY!r}; got {keys}")
     a_t = np.asarray(rl_action)
-    a_p = np.asarray(observation[PLAN_KEY], dtype=a_t.dtype).reshape(a_t.shape)
-    beta = schedule(np.asarray(observation[PHASE_KEY]).reshape(a_t.shape[:-1])).astype(a_t.dtype)[..., None]
+    a_p, beta = _plan_and_beta(observation, a_t, schedule)
     return (1.0 - beta) * a_p + beta * a_t
 
 
@@ -153,7 +160,6 @@ def residual_for(observation: dict[str, Any], executed_action: np.ndarray, sched
     and is 0. Shapes as in :func:`blend`.
     """
     a_u = np.asarray(executed_action)
-    a_p = np.asarray(observation[PLAN_KEY], dtype=a_u.dtype).reshape(a_u.shape)
-    beta = schedule(np.asarray(observation[PHASE_KEY]).reshape(a_u.shape[:-1])).astype(a_u.dtype)[..., None]
+    a_p, beta = _plan_and_beta(observation, a_u, schedule)
     safe = np.where(beta > 0, beta, 1.0)
     return np.where(beta > 0, np.clip((a_u - (1.0 - beta) * a_p) / safe, -1.0, 1.0), 0.0).astype(a_u.dtype)

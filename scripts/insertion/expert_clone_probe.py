@@ -4,8 +4,8 @@
                                                    [--bc-steps 2000] [--episodes 30]
 
 Per task and pose input (``pose_units`` None, the raw metres and radians, or ``(0.001, 0.01)``,
-the symlog in millimetres and centiradians): a ResidualSAC actor (the state configuration under the
-force limit: phase beta, ``beta_contact``, gSDE with ``log_std_init=-3``) collects ``--warmup`` steps
+the symlog in millimetres and centiradians): a ResidualSAC actor (``zoo_configs/residual_sac_limited.yml``,
+with ``--beta``, ``--warmup`` and ``--bc-steps`` in place of its own values) collects ``--warmup`` steps
 from the env's privileged expert (``warmup="expert"``), clones them for ``--bc-steps`` Adam steps
 (``bc_steps``) and is evaluated, before any SAC update, on ``--episodes`` seeded episodes (seeds
 100,000 and up, as the learning benchmark's evaluations). Success, reflex stops and the cloning loss
@@ -35,16 +35,21 @@ def clone_row(task: str, pose_units, beta: float, warmup: int, bc_steps: int, ep
     import torch
 
     import embodied_envs  # noqa: F401  (registers the ids)
+    from embodied_algos import ZOO_CONFIGS
     from embodied_algos.residual_sac import ResidualSAC
     from embodied_algos.residual_sac.evaluation import evaluate_insertion
+    from embodied_algos.zoo import check_zoo_config, evaluated_yaml_value
 
     torch.set_num_threads(1)
     env_id = f"embodied_envs/{task}InsertionState-v0"
-    extractor = dict(encoder_weights=task.lower(), freeze_encoders=True, pose_units=pose_units)
-    model = ResidualSAC("DrQPolicy", gym.make(env_id, **ENV_KWARGS), beta_contact=beta, warmup="expert",
-                        bc_steps=bc_steps, learning_starts=warmup, seed=seed, use_sde=True, ent_coef=0.01,
-                        gamma=0.98, tau=0.02, policy_kwargs=dict(net_arch=[256, 256], log_std_init=-3,
-                                                                 features_extractor_kwargs=extractor))
+    conf = ZOO_CONFIGS / "residual_sac_limited.yml"
+    section = check_zoo_config(conf, "residual_sac", env_id,
+                               {"beta_contact": beta, "learning_starts": warmup, "bc_steps": bc_steps})
+    section.pop("n_timesteps", None)  # a training budget, not a constructor argument
+    policy_kwargs = evaluated_yaml_value(f"{conf} [{env_id}]", "policy_kwargs", section.pop("policy_kwargs"))
+    policy_kwargs["features_extractor_kwargs"]["pose_units"] = pose_units
+    model = ResidualSAC(section.pop("policy"), gym.make(env_id, **ENV_KWARGS), seed=seed, policy_kwargs=policy_kwargs,
+                        **section)
     model.learn(warmup + 1)  # the first update clones (and is the only SAC update made)
     result = evaluate_insertion(model, env_id, env_kwargs=ENV_KWARGS, n_episodes=episodes, progress=False,
                                 algo=f"expert clone, pose {pose_units}")

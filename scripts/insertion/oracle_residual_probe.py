@@ -34,7 +34,7 @@ class OracleResidual:
     def __init__(self, beta: float) -> None:
         from embodied_algos.residual_sac.blending import BetaSchedule
 
-        self.beta, self.schedule = beta, BetaSchedule.from_args("phase", 0.0, beta)
+        self.schedule = BetaSchedule.from_args("phase", 0.0, beta)
         self.env = None
 
     def on_reset(self, env) -> None:
@@ -44,8 +44,7 @@ class OracleResidual:
         from embodied_algos.residual_sac.blending import blend, residual_for
 
         a_expert = self.env.expert_action()  # the env's privileged expert (embodied_envs.insertion.expert)
-        if self.beta == 0:
-            return np.asarray(obs["plan_action"], dtype=np.float64)
+        # with beta 0 the residual is 0 and the blend is the planner's action
         return blend(obs, residual_for(obs, a_expert, self.schedule), self.schedule)
 
 
