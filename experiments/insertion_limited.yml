@@ -1,6 +1,6 @@
 # Insertion in state mode under the default force limits (docs/insertion_forces.md): planner alone,
-# plain SAC, and ResidualSAC with the phase beta (0 free space, 0.3 in contact) and a constant beta
-# 0.3, on RJ45 and SFP (2 x 4 x 5 = 40 cells).
+# plain SAC, and ResidualSAC with the phase beta (0 free space; in contact 0.5 on RJ45, 0.3 on SFP) and a
+# constant beta (0.5 / 0.3), on RJ45 and SFP (2 x 4 x 5 = 40 cells).
 #   embodied sweep --conf-file experiments/insertion_limited.yml && embodied report results/insertion_limited
 # The ResidualSAC cells use zoo_configs/residual_sac_limited.yml, the first configuration seen to
 # learn under the limit (symlog pose, the privileged expert's warm-up and cloning: learning from
@@ -8,7 +8,7 @@
 # (zoo_configs/sac.yml). Every cell gets the stop penalty bounded for the discounted return.
 name: insertion_limited
 description: >-
-  Planner alone, SAC, ResidualSAC (phase beta, 0.3 in contact) and ResidualSAC (constant beta 0.3),
+  Planner alone, SAC, ResidualSAC (phase beta; in contact 0.5 on RJ45, 0.3 on SFP) and ResidualSAC (constant beta 0.5 / 0.3),
   both ResidualSACs with the expert warm-up, on the RJ45 and SFP insertion tasks in state mode under
   the default force limits, 5 seeds, the last model of each run evaluated on 100 seeded episodes.
   The planner is not trained: its seed picks the evaluation episodes.

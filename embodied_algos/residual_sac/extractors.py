@@ -34,6 +34,11 @@ MODALITIES = ("ft", "proprio")
 #: default input scale of the force/torque encoder before pretraining: 20 N, 2 N m
 FT_DEFAULT_STD = (20.0, 20.0, 20.0, 2.0, 2.0, 2.0)
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+#: state mode's privileged relative pose; the vision route's features (their first POSE_DIMS
+#: values are the "pose" encoder design's estimate of it, in the same units)
+POSE_KEY, VISION_FEATURES_KEY = "pose", "vision_features"
+#: the pose's layout: 3 positions (m), then a 3-value rotation vector (rad)
+POSE_DIMS = 6
 
 
 def shipped_weights_file(task: str, suffix: str = "_encoders.pt", what: str = "encoder") -> Path:
@@ -348,7 +353,10 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             instead of raw metres and radians. The clearances are fractions of a millimetre, and a
             raw input of 0.0005 barely moves an MLP with standard initialisation; ``(0.001, 0.01)``
             resolves 0.1 mm and 0.1 degree near the seat and still compresses the 0.3 m of the
-            approach to ~6. ``None`` (the default): the raw pose.
+            approach to ~6. ``None`` (the default): the raw pose. In the vision route, where the
+            observation has ``vision_features`` instead of ``pose``, the units apply to the
+            features' first 6 values: the pose estimate of the ``"pose"`` encoder design, in
+            state mode's units (:class:`ResidualSAC` refuses them over another design).
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, vision_dim: int = 50, ft_dim: int = 12,
@@ -371,6 +379,9 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             dims[k] = int(get_flattened_obs_dim(observation_space[k]))
         super().__init__(observation_space, features_dim=sum(dims.values()))
         self.pose_units = _check_pose_units(pose_units, extras)
+        #: the key whose first 6 values ``pose_units`` scales (None without ``pose_units``)
+        self.pose_key = (None if self.pose_units is None
+                         else POSE_KEY if POSE_KEY in extras else VISION_FEATURES_KEY)
         self.stream_dims = dims
         self.extra_keys = extras
         self.freeze_encoders = bool(freeze_encoders)
@@ -435,15 +446,18 @@ class MultimodalExtractor(BaseFeaturesExtractor):
             parts.append(self._frozen_features(name, encoder, x) if self.freeze_encoders else encoder(x))
         for k in self.extra_keys:
             obs = observations[k].reshape(observations[k].shape[0], -1).float()
-            if k == "pose" and self.pose_units is not None:
-                x = obs / self.pose_units.to(obs.device)
-                obs = torch.sign(x) * torch.log1p(x.abs())
+            if k == self.pose_key:
+                x = obs[:, :POSE_DIMS] / self.pose_units.to(obs.device)
+                obs = torch.cat([torch.sign(x) * torch.log1p(x.abs()), obs[:, POSE_DIMS:]], dim=1)
             parts.append(obs)
         return torch.cat(parts, dim=1)
 
 
 def _check_pose_units(pose_units: Sequence[float] | None, extras: Sequence[str]) -> torch.Tensor | None:
-    """The ``(6,)`` divisor of the pose (3 x metres, 3 x radians), or None for the raw pose."""
+    """The ``(6,)`` divisor of the pose (3 x metres, 3 x radians), or None for the raw pose.
+
+    The pose is ``pose`` or, in the vision route, the first 6 values of ``vision_features``.
+    """
     if pose_units is None:
         return None
     try:
@@ -452,9 +466,9 @@ def _check_pose_units(pose_units: Sequence[float] | None, extras: Sequence[str])
         units = []
     if len(units) != 2 or not all(math.isfinite(u) and u > 0 for u in units):
         raise ValueError(f"pose_units={pose_units!r} must be two positive numbers (metres, radians)")
-    if "pose" not in extras:
-        raise ValueError(f"pose_units={pose_units!r} is set, but the observation has no 'pose' key among "
-                         f"the extractor's extra keys {list(extras)}")
+    if POSE_KEY not in extras and VISION_FEATURES_KEY not in extras:
+        raise ValueError(f"pose_units={pose_units!r} is set, but the observation has neither a {POSE_KEY!r} nor "
+                         f"a {VISION_FEATURES_KEY!r} key among the extractor's extra keys {list(extras)}")
     return torch.tensor([units[0]] * 3 + [units[1]] * 3)
 
 

@@ -35,6 +35,7 @@ from embodied_algos.residual_sac.blending import (
     blend,
     residual_for,
 )
+from embodied_algos.residual_sac.extractors import POSE_DIMS, VISION_FEATURES_KEY
 from embodied_algos.residual_sac.policies import DrQSACPolicy
 
 #: where the first ``learning_starts`` transitions come from
@@ -89,6 +90,19 @@ class ResidualSAC(SAC):
         super().__init__(policy, env, _init_setup_model=_init_setup_model, **kwargs)
         if _init_setup_model:
             check_residual_spaces(self.observation_space, self.action_space)
+            self._check_vision_pose_units()
+
+    def _check_vision_pose_units(self) -> None:
+        # pose_units over vision_features scales their first 6 values as a pose: only the "pose"
+        # encoder design puts its pose estimate there (an autoencoder's are latent values)
+        extractor = getattr(self.actor, "features_extractor", None)
+        if self.env is None or getattr(extractor, "pose_key", None) != VISION_FEATURES_KEY:
+            return
+        designs = {getattr(enc, "design", None) for enc in self.env.get_attr("vision_encoder")}
+        if designs != {"pose"}:
+            raise ValueError(f"pose_units scales the first {POSE_DIMS} vision features as a pose estimate, which only "
+                             f"the 'pose' encoder design provides; the env's encoder is {sorted(map(str, designs))}: "
+                             f"drop pose_units or use weights of the 'pose' design")
 
     # ------------------------------------------------------------------ acting
     def blend(self, observation: dict[str, np.ndarray], rl_action: np.ndarray) -> np.ndarray:

@@ -45,17 +45,21 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from embodied_algos.residual_sac.extractors import shipped_weights_file
+from embodied_algos.residual_sac.extractors import (
+    POSE_DIMS,
+    VISION_FEATURES_KEY,
+    shipped_weights_file,
+)
 from embodied_envs.insertion.gym_env import POSE_LIMIT, InsertionGymEnv
 
 __all__ = ["DESIGNS", "FEATURES_KEY", "InsertionVisionEnv", "SpatialSoftmax", "StereoAutoencoder",
            "StereoPoseEncoder", "load_vision_encoder", "save_vision_encoder", "shipped_vision_weights"]
 
 #: the observation key that carries the encoder's features
-FEATURES_KEY = "vision_features"
+FEATURES_KEY = VISION_FEATURES_KEY
 #: per-camera frame layout the encoders read: (cameras, frames, H, W, RGB)
 N_CAMERAS = 2
-POSE_DIM = 6
+POSE_DIM = POSE_DIMS
 
 
 def shipped_vision_weights(task: str) -> Path:

@@ -123,7 +123,7 @@ def test_pose_units_feed_a_symlog_of_the_pose_in_those_units(obs_spaces):
     for bad in ((0.001,), (0.001, 0.0), "mm", (0.001, float("nan"))):
         with pytest.raises(ValueError, match="pose_units=.* must be two positive numbers"):
             MultimodalExtractor(space, pose_units=bad)
-    with pytest.raises(ValueError, match="no 'pose' key"):
+    with pytest.raises(ValueError, match="neither a 'pose' nor a 'vision_features' key"):
         MultimodalExtractor(space, extra_keys=["plan_action"], pose_units=(0.001, 0.01))
 
 

@@ -13,6 +13,7 @@ from gymnasium import spaces
 
 import embodied_envs  # noqa: F401  (registers the env ids)
 from embodied_algos import cli
+from embodied_algos.residual_sac import ResidualSAC
 from embodied_algos.residual_sac.extractors import MultimodalExtractor
 from embodied_algos.residual_sac.pretrain_vision import (
     collect_vision_frames,
@@ -143,6 +144,37 @@ def test_a_two_frame_encoder_reads_the_newest_frames(tmp_path):
         with torch.no_grad():
             expected = env.vision_encoder(torch.from_numpy(env._stereo[None, :, 1:].copy()))[0].numpy()
         np.testing.assert_allclose(obs[FEATURES_KEY], expected, atol=1e-6)
+    finally:
+        env.close()
+
+
+def test_pose_units_scale_the_pose_estimate_of_the_vision_features_only(tmp_path):
+    env = gym.make(RJ45_VISION)
+    try:
+        space = env.observation_space
+        obs, _ = env.reset(seed=1)
+        batch = {k: torch.as_tensor(np.asarray(v))[None].float() for k, v in obs.items()}
+        batch["contact_phase"] = torch.nn.functional.one_hot(batch["contact_phase"].long(), 2).float()
+        raw, scaled = MultimodalExtractor(space), MultimodalExtractor(space, pose_units=(0.001, 0.01))
+        dim = SHIPPED_FEATURES_DIM
+        start = list(raw.stream_dims).index(FEATURES_KEY)
+        offset = sum(list(raw.stream_dims.values())[:start])
+        raw_f, scaled_f = (ext(batch)[0, offset:offset + dim] for ext in (raw, scaled))
+        pose = torch.as_tensor(obs[FEATURES_KEY][:6])
+        x = pose / torch.tensor([0.001] * 3 + [0.01] * 3)
+        torch.testing.assert_close(scaled_f[:6], torch.sign(x) * torch.log1p(x.abs()))
+        torch.testing.assert_close(scaled_f[6:], raw_f[6:])  # the bottleneck stays as it is
+        assert not torch.allclose(scaled_f[:6], raw_f[:6])
+        kwargs = {"features_extractor_kwargs": {"pose_units": (0.001, 0.01)}}
+        ResidualSAC("DrQPolicy", env, policy_kwargs=kwargs, buffer_size=10, learning_starts=0)
+    finally:
+        env.close()
+    # an autoencoder's first 6 features are latent values, not a pose: refused, naming the design
+    auto = save_vision_encoder(StereoAutoencoder(latent_dim=8), tmp_path / "auto.pt")
+    env = gym.make(RJ45_VISION, vision_weights=str(auto))
+    try:
+        with pytest.raises(ValueError, match=r"only the 'pose' encoder design provides; the env's encoder is \['autoencoder'\]"):
+            ResidualSAC("DrQPolicy", env, policy_kwargs=kwargs, buffer_size=10, learning_starts=0)
     finally:
         env.close()
 
