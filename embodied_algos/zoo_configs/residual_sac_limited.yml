@@ -28,3 +28,13 @@ embodied_envs/SFPInsertionState-v0:
   <<: *limited
   beta_contact: 0.3                  # SFP: 0.90-0.92 over 35k-65k steps at 0.3, 0.82 at 50k (rising) at 0.5
   policy_kwargs: "dict(net_arch=[256, 256], log_std_init=-3, features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True, pose_units=(0.001, 0.01)))"
+
+# Vision ids: the frozen stereo encoder's features instead of the pose; pose_units scale their first
+# 6 values, the shipped "pose" design's pose estimate (docs/residual_sac.md, "The vision route")
+embodied_envs/RJ45InsertionVision-v0:
+  <<: *limited
+
+embodied_envs/SFPInsertionVision-v0:
+  <<: *limited
+  beta_contact: 0.3
+  policy_kwargs: "dict(net_arch=[256, 256], log_std_init=-3, features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True, pose_units=(0.001, 0.01)))"
