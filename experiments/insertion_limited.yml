@@ -36,8 +36,8 @@ report:
   metrics:
     - {name: success, label: success (%), scale: 100}
     - {name: reflex, label: reflex stops (%), scale: 100}
-    - {name: peak_ext_force_median, label: peak force median (N)}
-    - {name: peak_ext_force_p95, label: peak force p95 (N)}
+    - {name: peak_ext_force.median, label: peak force median (N)}
+    - {name: peak_ext_force.p95, label: peak force p95 (N)}
     - {name: return, label: return}
   curves: [eval_return, eval_success]
   pivot: {rows: method, columns: task}

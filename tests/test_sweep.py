@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -112,6 +113,22 @@ def test_metric_bounds_are_checked_and_cut_the_plotted_interval():
     assert clipped_interval(wide, _scaled_bounds({"name": "return"})) == (-7.9, 126.3)  # no default range
     assert _scaled_bounds({"name": "x", "bounds": [0, 1], "scale": -1.0}) == [-1.0, 0.0]
     assert _scaled_bounds({"name": "collisions", "scale": -1.0}) == [None, 0.0]  # an open end swaps too
+
+
+def test_report_metrics_read_a_named_statistic_and_a_missing_one_is_an_error():
+    from embodied_algos.sweep.config import SweepConfigError
+    from embodied_algos.sweep.report import cell_metric, check_metrics_present
+
+    rec = {"status": "ok", "eval": {"metrics": {"peak_ext_force": {"mean": 22.0, "median": 24.6, "p95": 25.2},
+                                                "success": {"mean": 0.31}}}}  # fmt: skip
+    assert cell_metric(rec, "peak_ext_force") == 22.0 and cell_metric(rec, "peak_ext_force.median") == 24.6
+    assert cell_metric(rec, "peak_ext_force.p95") == 25.2 and math.isnan(cell_metric(rec, "success.p95"))
+    check_metrics_present([{"name": "success"}, {"name": "peak_ext_force.p95"}], [rec, None])
+    check_metrics_present([{"name": "anything"}], [None, {"status": "failed"}])  # nothing finished yet
+    for bad in ("peak_ext_force_median", "success.p95"):
+        with pytest.raises(SweepConfigError, match=rf"report.metrics: '{bad}' is in no finished cell's evaluation; "
+                                                   r"metrics: \['peak_ext_force', 'success'\]"):
+            check_metrics_present([{"name": "success"}, {"name": bad}], [rec])
 
 
 def test_only_selects_cells_by_label_and_seed_and_names_bad_filters():

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from embodied_algos.evaluation import confidence_interval
+from embodied_algos.sweep.config import SweepConfigError
 from embodied_algos.sweep.runner import load_cell_result
 from embodied_envs.typechecks import is_number
 
@@ -71,9 +72,28 @@ def _family(records: list[dict[str, Any] | None]) -> str:
 
 
 def cell_metric(record: dict[str, Any], name: str) -> float:
-    """The eval mean of ``name`` in one ok cell (NaN when the eval JSON lacks it)."""
-    m = record.get("eval", {}).get("metrics", {}).get(name)
-    return float(m["mean"]) if m is not None and m.get("mean") is not None else math.nan
+    """The eval value of ``name`` in one ok cell (NaN when the eval JSON lacks it): the metric's
+    mean, or for ``metric.stat`` (e.g. ``peak_ext_force.median``) that statistic of the metric."""
+    metric, _, stat = name.partition(".")
+    m = record.get("eval", {}).get("metrics", {}).get(metric)
+    value = m.get(stat or "mean") if isinstance(m, dict) else None
+    return float(value) if value is not None else math.nan
+
+
+def check_metrics_present(metrics: list[dict[str, Any]], records: list[dict[str, Any] | None]) -> None:
+    """Raise :class:`SweepConfigError` for a report metric that no finished cell's evaluation has (a misspelt name
+    would otherwise fill its column with dashes), naming what the evaluations do have."""
+    evals = [r["eval"]["metrics"] for r in records if r and r.get("status") == "ok" and r.get("eval")]
+    if not evals:
+        return
+    for m in metrics:
+        metric, _, stat = m["name"].partition(".")
+        if not any(isinstance(e.get(metric), dict) and (stat or "mean") in e[metric] for e in evals):
+            names = sorted({k for e in evals for k, v in e.items() if isinstance(v, dict)})
+            stats = sorted({s for e in evals for v in e.values() if isinstance(v, dict) for s in v})
+            raise SweepConfigError(f"report.metrics: {m['name']!r} is in no finished cell's evaluation; metrics: {names}, "
+                             f"each with the statistics {stats} (name.statistic, e.g. {names[0]}.median; "
+                             f"the mean by default)")
 
 
 def _scaled_bounds(metric: dict[str, Any]) -> list[float | None]:
@@ -103,6 +123,7 @@ def summarize(sweep_dir: str | Path) -> dict[str, Any]:
     metrics = [m if isinstance(m, dict) else {"name": m} for m in report_conf.get("metrics", DEFAULT_METRICS[family])]
     metrics = [{"name": m["name"], "label": str(m.get("label", m["name"])), "scale": float(m.get("scale", 1.0)),
                 "bounds": _scaled_bounds(m)} for m in metrics]  # fmt: skip
+    check_metrics_present(metrics, records)
     axes: dict[str, list[str]] = manifest.get("axes", {})
     paper = {tuple(str(e[a]) for a in axes): e for e in (conf.get("paper") or {}).get("entries", [])}
     curve_cols = report_conf.get("curves", DEFAULT_CURVES[family])
