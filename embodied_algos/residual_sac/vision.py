@@ -59,7 +59,6 @@ __all__ = ["DESIGNS", "FEATURES_KEY", "InsertionVisionEnv", "SpatialSoftmax", "S
 FEATURES_KEY = VISION_FEATURES_KEY
 #: per-camera frame layout the encoders read: (cameras, frames, H, W, RGB)
 N_CAMERAS = 2
-POSE_DIM = POSE_DIMS
 
 
 def shipped_vision_weights(task: str) -> Path:
@@ -140,10 +139,10 @@ class StereoPoseEncoder(nn.Module):
         width = self.latent_dim if self.latent_dim > 0 else self.hidden
         self.bottleneck = (nn.Sequential(nn.Linear(self.hidden, self.latent_dim), nn.LayerNorm(self.latent_dim),
                                          nn.Tanh()) if self.latent_dim > 0 else nn.Identity())
-        self.pose_head = nn.Linear(width, POSE_DIM)
-        self.register_buffer("pose_mean", torch.zeros(POSE_DIM))
-        self.register_buffer("pose_std", torch.ones(POSE_DIM))
-        self.features_dim = POSE_DIM + self.latent_dim
+        self.pose_head = nn.Linear(width, POSE_DIMS)
+        self.register_buffer("pose_mean", torch.zeros(POSE_DIMS))
+        self.register_buffer("pose_std", torch.ones(POSE_DIMS))
+        self.features_dim = POSE_DIMS + self.latent_dim
 
     def config(self) -> dict[str, Any]:
         """Constructor arguments (stored in the weights file)."""

@@ -71,12 +71,19 @@ def _family(records: list[dict[str, Any] | None]) -> str:
     return "deck"
 
 
-def cell_metric(record: dict[str, Any], name: str) -> float:
-    """The eval value of ``name`` in one ok cell (NaN when the eval JSON lacks it): the metric's
-    mean, or for ``metric.stat`` (e.g. ``peak_ext_force.median``) that statistic of the metric."""
+def metric_and_statistic(name: str) -> tuple[str, str]:
+    """A report metric's eval JSON metric and statistic: ``"peak_ext_force.median"`` ->
+    ``("peak_ext_force", "median")``; a bare name reads the ``"mean"``."""
     metric, _, stat = name.partition(".")
+    return metric, stat or "mean"
+
+
+def cell_metric(record: dict[str, Any], name: str) -> float:
+    """The eval value of ``name`` (:func:`metric_and_statistic`) in one ok cell, NaN when the eval
+    JSON lacks it."""
+    metric, stat = metric_and_statistic(name)
     m = record.get("eval", {}).get("metrics", {}).get(metric)
-    value = m.get(stat or "mean") if isinstance(m, dict) else None
+    value = m.get(stat) if isinstance(m, dict) else None
     return float(value) if value is not None else math.nan
 
 
@@ -87,13 +94,13 @@ def check_metrics_present(metrics: list[dict[str, Any]], records: list[dict[str,
     if not evals:
         return
     for m in metrics:
-        metric, _, stat = m["name"].partition(".")
-        if not any(isinstance(e.get(metric), dict) and (stat or "mean") in e[metric] for e in evals):
+        metric, stat = metric_and_statistic(m["name"])
+        if not any(isinstance(e.get(metric), dict) and stat in e[metric] for e in evals):
             names = sorted({k for e in evals for k, v in e.items() if isinstance(v, dict)})
             stats = sorted({s for e in evals for v in e.values() if isinstance(v, dict) for s in v})
-            raise SweepConfigError(f"report.metrics: {m['name']!r} is in no finished cell's evaluation; metrics: {names}, "
-                             f"each with the statistics {stats} (name.statistic, e.g. {names[0]}.median; "
-                             f"the mean by default)")
+            raise SweepConfigError(f"report.metrics: {m['name']!r} is in no finished cell's evaluation; metrics: "
+                                   f"{names}, each with the statistics {stats} (name.statistic, e.g. "
+                                   f"{names[0]}.median; the mean by default)")
 
 
 def _scaled_bounds(metric: dict[str, Any]) -> list[float | None]:

@@ -1,4 +1,4 @@
-# ResidualSAC under the insertion envs' default force limits, state mode, in rl-baselines3-zoo's format.
+# ResidualSAC under the insertion envs' default force limits, state and vision ids, in rl-baselines3-zoo's format.
 # This file sets only what differs from the defaults (BetaSchedule's beta, Stable-Baselines3's SAC:
 # learning_rate 3e-4, batch_size 256, ...; tests/test_zoo_configs.py checks that no key repeats one).
 #   embodied train --algo residual_sac --env embodied_envs/RJ45InsertionState-v0 \
@@ -24,7 +24,7 @@ embodied_envs/RJ45InsertionState-v0: &limited
   ent_coef: 0.01
   policy_kwargs: "dict(net_arch=[256, 256], log_std_init=-3, features_extractor_kwargs=dict(encoder_weights='rj45', freeze_encoders=True, pose_units=(0.001, 0.01)))"
 
-embodied_envs/SFPInsertionState-v0:
+embodied_envs/SFPInsertionState-v0: &limited_sfp
   <<: *limited
   beta_contact: 0.3                  # SFP: 0.90-0.92 over 35k-65k steps at 0.3, 0.82 at 50k (rising) at 0.5
   policy_kwargs: "dict(net_arch=[256, 256], log_std_init=-3, features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True, pose_units=(0.001, 0.01)))"
@@ -35,6 +35,4 @@ embodied_envs/RJ45InsertionVision-v0:
   <<: *limited
 
 embodied_envs/SFPInsertionVision-v0:
-  <<: *limited
-  beta_contact: 0.3
-  policy_kwargs: "dict(net_arch=[256, 256], log_std_init=-3, features_extractor_kwargs=dict(encoder_weights='sfp', freeze_encoders=True, pose_units=(0.001, 0.01)))"
+  <<: *limited_sfp
