@@ -65,10 +65,12 @@ def test_embedded_tables_equal_their_files(page):
         assert body == path.read_text(), f"{page.name}: the block of {rel} is stale (python scripts/embed_results.py)"
 
 
-ROBUSTNESS = sorted((ROOT / "results" / "insertion_robustness").glob("*/summary.json"))
+# the unlimited models' tables and, beside them, the tables under the force limit
+ROBUSTNESS = sorted([*(ROOT / "results" / "insertion_robustness").glob("*/summary.json"),
+                     *(ROOT / "results" / "insertion_robustness_limited").glob("*/summary.json")])
 
 
-@pytest.mark.parametrize("summary", ROBUSTNESS, ids=[p.parent.name for p in ROBUSTNESS])
+@pytest.mark.parametrize("summary", ROBUSTNESS, ids=[f"{p.parent.parent.name}/{p.parent.name}" for p in ROBUSTNESS])
 def test_robustness_tables_equal_their_json(summary):
     data = json.loads(summary.read_text())
     assert (summary.parent / "table.md").read_text() == summary_table(data)
@@ -78,6 +80,8 @@ def test_robustness_tables_equal_their_json(summary):
             assert s["success"] == pytest.approx(100 * full["metrics"]["success"]["mean"])
             assert s["success"] == pytest.approx(100 * sum(e["success"] for e in full["episodes"]) / full["n_episodes"])
             assert s["peak_force"] == pytest.approx(full["metrics"]["peak_force"]["mean"])
+            if "reflex" in s:
+                assert s["reflex"] == pytest.approx(100 * sum(e["reflex"] for e in full["episodes"]) / full["n_episodes"])
             assert full["n_episodes"] == data["n_episodes"] and full["seed"] == data["seed"]
 
 

@@ -92,6 +92,9 @@ class InsertionGymEnv(gym.Env):
                              f"values: {list(SUCCESS_DETECTORS)}")
         if state_pose not in STATE_POSES:
             raise ValueError(f"state_pose={state_pose!r} is not valid; allowed values: {list(STATE_POSES)}")
+        if state_pose != "exact" and obs_mode != "state":  # a pixel observation has no pose to estimate
+            raise ValueError(f"state_pose={state_pose!r} applies to obs_mode='state' only (obs_mode={obs_mode!r} "
+                             "observes no pose); leave state_pose='exact' there")
         self.state_pose = state_pose
         if not isinstance(vision_consecutive, (int, np.integer)) or vision_consecutive < 1:
             raise ValueError(f"vision_consecutive={vision_consecutive!r} must be a positive integer")

@@ -170,6 +170,12 @@ def test_state_pose_estimate_is_what_the_planner_knows(noise):
         est.close()
 
 
+def test_state_pose_estimate_outside_state_mode_is_refused():
+    """A pixel observation has no pose: ``state_pose="estimate"`` there would be silently ignored."""
+    with pytest.raises(ValueError, match="state_pose='estimate' applies to obs_mode='state' only"):
+        gym.make(ENV_IDS["sfp"], obs_mode="pixels", state_pose="estimate")
+
+
 def test_insertion_task_of_every_registered_id_and_a_clear_error_otherwise():
     import embodied_envs  # noqa: F401  (registers the ids)
     from embodied_envs.registration import (
