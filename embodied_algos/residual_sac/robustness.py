@@ -40,20 +40,19 @@ CONDITIONS = {
 
 def condition_env_kwargs(name: str, run_env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """The env kwargs of condition ``name`` for a run trained with ``run_env_kwargs``."""
-    base = dict(run_env_kwargs or {})
-    if name == "nominal":
-        return base
-    if name in ("pose_noise_x2", "pose_estimate_noise_x2"):
-        pos, yaw = base.get("pose_noise", _DEFAULTS["pose_noise"])
-        base = {**base, "pose_noise": (2.0 * float(pos), 2.0 * float(yaw))}
-    if name in ("pose_estimate", "pose_estimate_noise_x2"):
-        return {**base, "state_pose": "estimate"}
-    if name == "pose_noise_x2":
-        return base
-    if name in ("friction_x0.5", "friction_x1.5"):
-        scale = float(name.split("_x")[1])
-        return {**base, "friction_range": (scale, scale)}
-    raise ValueError(f"unknown robustness condition {name!r}; allowed: {list(CONDITIONS)}")
+    if name not in CONDITIONS:
+        raise ValueError(f"unknown robustness condition {name!r}; allowed: {list(CONDITIONS)}")
+    kwargs = dict(run_env_kwargs or {})
+    # a condition's name composes its perturbations: noise doubled, the policy on the estimate, friction
+    if name.endswith("noise_x2"):
+        pos, yaw = kwargs.get("pose_noise", _DEFAULTS["pose_noise"])
+        kwargs["pose_noise"] = (2.0 * float(pos), 2.0 * float(yaw))
+    if name.startswith("pose_estimate"):
+        kwargs["state_pose"] = "estimate"
+    if name.startswith("friction_x"):
+        scale = float(name.removeprefix("friction_x"))
+        kwargs["friction_range"] = (scale, scale)
+    return kwargs
 
 
 def evaluate_robustness(policy: Any, env_id: str, run_env_kwargs: dict[str, Any] | None = None,
