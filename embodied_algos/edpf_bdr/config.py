@@ -54,6 +54,7 @@ class EDPFConfig:
     beta_v: float = 0.5
     beta_i: float = 0.0  # L_valid weight; >0 suppresses rarely-valid actions (load/unload), see docs
     beta_e: float = 0.01
+    beta_e_indep: float | None = None  # the individual networks' entropy weight; None: beta_e (the paper's one β_e)
     beta_d: float = 0.1
     shared_reward: str = "team"  # "team": the paper's team reward; "agent": per-agent, BenchMARL-style
     diversity_control: str = "target"
@@ -91,6 +92,8 @@ class EDPFConfig:
         for k in ("beta_p", "beta_v", "beta_i", "beta_e", "beta_d", "D_target"):
             if not is_finite_number(getattr(self, k)) or getattr(self, k) < 0:
                 raise ConfigError(f"{k} must be a number >= 0, got {getattr(self, k)!r}")
+        if self.beta_e_indep is not None and (not is_finite_number(self.beta_e_indep) or self.beta_e_indep < 0):
+            raise ConfigError(f"beta_e_indep must be a number >= 0 or null (= beta_e), got {self.beta_e_indep!r}")
         if not is_finite_number(self.tau) or not 0.0 < self.tau <= 1.0:
             raise ConfigError(f"tau must be a number in (0, 1], got {self.tau!r}")
         if self.diversity_control not in DIVERSITY_MODES:

@@ -3,8 +3,10 @@
 For a minibatch of deck-steps (each with all N agents)::
 
     L_share = β_p L_π^shared + β_v L_v^shared + β_i L_valid^shared − β_e H_shared   (MAPPO)
-    L_indep = β_p L_π^indep  + β_v L_v^indep  + β_i L_valid^indep  − β_e H_indep
+    L_indep = β_p L_π^indep  + β_v L_v^indep  + β_i L_valid^indep  − β_e' H_indep
               + β_d (D_current − D_target)²                                      (IPPO)
+
+β_e' is ``beta_e_indep``, equal to β_e unless set (the paper has one β_e).
 
 Both clipped policy losses use the importance ratio of the *executed* policy π_final (the
 samples come from it): ``r = π_final(a|o) / π_final_old(a|o)``. In L_share the ratio is computed
@@ -74,9 +76,10 @@ class EDPFLoss(LossModule):
         d_batch = self.diversity_batch(view, proprio)
         loss_d = self.regulator.loss(d_batch)
 
+        beta_e_indep = cfg.beta_e if cfg.beta_e_indep is None else cfg.beta_e_indep
         loss_share = cfg.beta_p * loss_pi_s + cfg.beta_v * loss_v_s + cfg.beta_i * valid_s - cfg.beta_e * ent_s
         loss_indep = (
-            cfg.beta_p * loss_pi_i + cfg.beta_v * loss_v_i + cfg.beta_i * valid_i - cfg.beta_e * ent_i
+            cfg.beta_p * loss_pi_i + cfg.beta_v * loss_v_i + cfg.beta_i * valid_i - beta_e_indep * ent_i
             + cfg.beta_d * loss_d
         )  # fmt: skip
         return TensorDict(

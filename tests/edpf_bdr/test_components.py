@@ -269,13 +269,15 @@ def _reference_logit_w2(logits: torch.Tensor) -> torch.Tensor:
     return torch.stack(dists).mean()
 
 
-def test_individual_loss_matches_a_reference_computation():
-    """L_indep as a whole: policy, value, validity, entropy (with its sign) and β_d·L_d."""
+@pytest.mark.parametrize("beta_e_indep", [None, 0.2])
+def test_individual_loss_matches_a_reference_computation(beta_e_indep):
+    """L_indep as a whole: policy, value, validity, entropy (with its sign and weight) and β_d·L_d."""
     from tensordict import TensorDict
 
     torch.manual_seed(4)
     m, n = 5, 3
     cfg = EDPFConfig(beta_p=0.7, beta_v=0.4, beta_i=0.2, beta_e=0.05, beta_d=0.3, D_target=2.0,
+                     beta_e_indep=beta_e_indep,
                      diversity_batch=m * n)  # every observation is pooled, so D_batch is deterministic
     shared, critic, indep = SharedActor(VIEW, 16, 8), CentralCritic(20), IndividualPolicies(n, VIEW, 16, 8)
     reg = DiversityRegulator(2.0, tau=0.25)
@@ -301,7 +303,8 @@ def test_individual_loss_matches_a_reference_computation():
     ref_d = _reference_logit_w2(all_logits)
     assert out["d_batch"].item() == pytest.approx(ref_d.item(), rel=1e-5)
     ref_ld = (0.75 * 1.0 + 0.25 * ref_d - 2.0) ** 2
-    ref_indep = 0.7 * ref_pi + 0.4 * ref_v + 0.2 * ref_valid - 0.05 * ref_h + 0.3 * ref_ld
+    w_h = 0.05 if beta_e_indep is None else beta_e_indep
+    ref_indep = 0.7 * ref_pi + 0.4 * ref_v + 0.2 * ref_valid - w_h * ref_h + 0.3 * ref_ld
     assert out["entropy_indep"].item() == pytest.approx(ref_h.item(), rel=1e-5)
     assert out["loss_indep"].item() == pytest.approx(ref_indep.item(), rel=1e-5)
 
@@ -360,6 +363,8 @@ def test_config_errors_name_the_key(tmp_path):
         build_config(None, "embodied_envs/DeckSwarm-v0", {"D_targt": 1.0})
     with pytest.raises(ConfigError, match="diversity_control='free'"):
         build_config(None, "embodied_envs/DeckSwarm-v0", {"diversity_control": "free"})
+    with pytest.raises(ConfigError, match=r"beta_e_indep must be a number >= 0 or null \(= beta_e\), got -0.1"):
+        build_config(None, "embodied_envs/DeckSwarm-v0", {"beta_e_indep": -0.1})
     bad = tmp_path / "bad.yml"
     bad.write_text("default:\n  learning_rte: 0.1\n")
     with pytest.raises(ConfigError, match="bad.yml: unknown key 'learning_rte'"):
